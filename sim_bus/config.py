@@ -61,6 +61,16 @@ class Joints:
 
 
 @dataclass(frozen=True)
+class MassScale:
+    """Each link's mass (and inertia, same radius of gyration) times this, against the URDF's
+    Table 3.3 values: a robot that is not the one the learner was trained on."""
+
+    link1: float = bounded(0.1, 10.0)
+    link2: float = bounded(0.1, 10.0)
+    link3: float = bounded(0.1, 10.0)
+
+
+@dataclass(frozen=True)
 class FrictionModel:
     coulomb_velocity: float = bounded(1e-4, 10.0, lo_open=True)
 
@@ -120,6 +130,7 @@ class RobotConfig:
     contact: Contact
     joint_stops: JointStops
     joints: Joints
+    mass_scale: MassScale
     friction_model: FrictionModel
     sensors: Sensors
     start: Start

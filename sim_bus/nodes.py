@@ -19,6 +19,7 @@ methods (`reset`, `set_params`, `pause`, `resume`, `truth`) are outside the robo
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import signal
@@ -51,6 +52,11 @@ class NodesConfig:
     watchdog_timeout: s without a valid command before the driver zeroes torque.
     heartbeat_period: s between each node's heartbeats. status_period: SYNCs between driver
     status frames. temperature: degC the driver reports. faults: per device, from config.
+    sensor_latency_ticks: the sensor frames answering a SYNC carry what the sensors measured
+    this many ticks (periods) earlier. command_latency_ticks: a torque command reaches the
+    motors this many ticks after it arrives. Both model the conversion and transport delays of
+    a real robot's electronics (0: none), and change neither the frames' timing nor their
+    counters, so the controller's checks see a healthy bus.
     """
 
     timing: str = choice("lockstep", "realtime", default="lockstep")
@@ -60,6 +66,8 @@ class NodesConfig:
     status_period: int = bounded(1, 1000, default=10)
     temperature: float = bounded(-40.0, 215.0, default=30.0)
     seed: int = 0
+    sensor_latency_ticks: int = bounded(0, 100, default=0)
+    command_latency_ticks: int = bounded(0, 100, default=0)
     faults: dict[str, DeviceFaults] = field(default_factory=dict)
 
 
@@ -117,6 +125,9 @@ class SimNodes:
         self._cmd_check = CounterCheck()
         self._delayed: list[tuple[int, can.Message]] = []
         self._own_sync = 0
+        # Latency lines: the newest entry is pushed on the right, the one due leaves the left.
+        self._samples: collections.deque = collections.deque(maxlen=config.sensor_latency_ticks + 1)
+        self._taus: collections.deque = collections.deque(maxlen=config.command_latency_ticks + 1)
         self._reset_driver()
 
     # --- the protocol --------------------------------------------------------------------------
@@ -145,6 +156,9 @@ class SimNodes:
         self._faults = (DriverFault.WATCHDOG if self._watchdog else DriverFault.NONE) | \
                        (DriverFault.HARDWARE if hw_fault else DriverFault.NONE)
         tau = (0.0, 0.0) if self._faults or not self._enabled else self._tau
+        if self._taus.maxlen > 1:
+            self._taus.append(tau)
+            tau = self._taus[0]
         lim = self.torque_limit
         self._applied = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])))
         if not self._paused:
@@ -161,6 +175,9 @@ class SimNodes:
             for m in due:
                 self._send(m)
         s = self.robot.sample_sensors()
+        if self._samples.maxlen > 1:
+            self._samples.append(s)
+            s = self._samples[0]
         p = self.protocol
         self._emit("hip_encoder", EncoderFrame(Node.HIP_ENCODER, s.hip_counts, sc,
                                                self._counters["hip_encoder"].next()), tick)
@@ -237,6 +254,8 @@ class SimNodes:
         self._faults = DriverFault.NONE
         self._rejected = False
         self._sync_seen = -1
+        self._samples.clear()
+        self._taus.clear()
 
     # --- running -------------------------------------------------------------------------------
 

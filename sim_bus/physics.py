@@ -100,7 +100,7 @@ class Physics:
         self._foot_centre = (0.5 * (toe[1] + heel[1]), 0.5 * (toe[2] + heel[2]))
         self._contact_loop = [(b, lx, lz, self.contacts[n]) for (b, lx, lz), n in zip(self._contact_geom, self.contact_names)]
         self.params = PhysicalParams(
-            masses=dict(self._mass0),
+            masses={n: m * getattr(cfg.mass_scale, n) for n, m in self._mass0.items()},
             viscous={"hip": cfg.joints.hip.viscous, "knee": cfg.joints.knee.viscous},
             coulomb={"hip": cfg.joints.hip.coulomb, "knee": cfg.joints.knee.coulomb},
             normal_stiffness=cfg.contact.normal_stiffness,
