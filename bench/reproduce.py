@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E2|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E2|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -9,6 +9,10 @@ table is printed for bench/RESULTS.md.
 E1  sec. 3.3.1: three-link robot, 10 runs of up to 1000 trials, a run ends at its 10th stand-up.
     Thesis: 7/10 runs succeed, 749 trials to the 10th success (mean over successful runs),
     4.3 sub-goals, 30 min of simulated time.
+E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
+    = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
+    postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
+    Compared with the same thesis figures as E1.
 E2  sec. 3.3.2, Table 3.2: the one-joint robot (theta2 servoed to 0), X = (theta_m, theta1),
     Delta theta_m = 30 deg and Delta theta1 = 25 (E2a), 30 (E2b), 50 (E2c) deg, sigma_1 = 0.3,
     otherwise sec. 3.3.1's values; 10 runs of up to 1000 trials, the 10th stand-up ends a run.
@@ -49,6 +53,8 @@ HERE = Path(__file__).parent
 THESIS = {
     "E1": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
            "simulated_minutes": 30},
+    "E1cell": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
+               "simulated_minutes": 30},
     "E2a": {"runs_succeeding": 9, "of_runs": 10, "mean_trials_to_10th_success": 408, "subgoals": 6.3,
             "simulated_minutes": 19},
     "E2b": {"runs_succeeding": 10, "of_runs": 10, "mean_trials_to_10th_success": 375, "subgoals": 4.5,
@@ -79,6 +85,8 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     cfg, _ = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
+    if exp == "E1cell":
+        return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach="cell"))
     if exp in E2_STEP_DEG:
         return dataclasses.replace(cfg, trials=1000, agent=_one_joint(cfg.agent, E2_STEP_DEG[exp]))
     if exp == "E3":

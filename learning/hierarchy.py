@@ -29,6 +29,13 @@ trials 100-150 lasted 11.5 s on average, 136 of 149 ended at the time limit, non
 sequence of distinct sub-goals is what sec. 3.2 describes ("a discrete sequence of sub-goals");
 `revisit_subgoals = True` restores the literal rule. A trial with no sub-goal left fails.
 
+`reach = "ball"` is the thesis's test of a sub-goal, |theta - U| < 10 deg in (theta_m, theta1,
+theta2). `reach = "cell"` counts U achieved once the robot's posture is in U's grid cell (U is
+the grid point nearest to it: within half a step Delta X in each dimension), the upper level's
+own discretisation of X. Why it exists: our robot's stand-up passes the grid's postures at 9-17
+deg, not within 10 (bench/RESULTS.md, E1), so with the ball the lower level must learn to
+thread a 10-deg ball in three dimensions during a throw, which it does not within 1000 trials.
+
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
 Pure numpy, no I/O; all randomness from the Generator passed in.
@@ -67,6 +74,7 @@ class HRLParams:
     mu_thetadot_s_per_deg: float = 0.0087
     e_max: float = 0.0
     a_min: float = 0.4
+    reach: str = "ball"                                      # "ball" | "cell", see the module doc
     reach_deg: float = 10.0                                  # sub-goal achieved within (sec. 3.2.3)
     s_theta_deg: float = 30.0                                # eq. 3.19
     s_thetadot_deg_s: float = 60.0                           # eq. 3.20
@@ -84,6 +92,8 @@ class HRLParams:
         if not (len(self.grid_lo_deg) == len(self.grid_hi_deg) == len(self.grid_step_deg) == n):
             raise ValueError(f"HRLParams: the grid needs {n} dimensions "
                              f"({'theta_m, theta1' if self.one_joint else 'theta_m, theta1, theta2'})")
+        if self.reach not in ("ball", "cell"):
+            raise ValueError(f"HRLParams reach: expected 'ball' or 'cell', got {self.reach!r}")
 
 
 @dataclass
@@ -152,6 +162,12 @@ class HierarchicalAgent:
             ac = ActorCritic(self.params.actor_critic, self.net_params, self.net_params, self.n_joints)
             m = self.modules[cell] = Module(self.grid.point(cell), ac)
         return m
+
+    def _reached(self, posture: np.ndarray, dist: float) -> bool:
+        """Is the current sub-goal achieved (sec. 3.2.3, or its grid cell: see `reach`)?"""
+        if self.params.reach == "cell":
+            return self.grid.cell(posture) == self.goal_cell
+        return dist < self.reach
 
     def time_limit(self) -> float:
         """2 (T + 1) s (sec. 3.3.1), T counting the upper level's steps from 0 (self.T counts
@@ -230,8 +246,9 @@ class HierarchicalAgent:
             return self._act(obs)
         x_prev, a = self._last
         x = self.lower_state(obs)
-        dist = float(np.linalg.norm(self.posture(obs) - self.current.goal))
-        if dist < self.reach:
+        posture = self.posture(obs)
+        dist = float(np.linalg.norm(posture - self.current.goal))
+        if self._reached(posture, dist):
             rates = self.rates(obs)
             memory = self.current.desired_rates
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)
@@ -243,7 +260,7 @@ class HierarchicalAgent:
                 self.t_final = obs.t
                 return self._act(obs)
             reward = r_sub(SubgoalResult.SUBGOAL, obs.head_height, p.total_length) if p.use_r_sub else 0.0
-            next_cell = self.grid.cell(self.posture(obs))
+            next_cell = self.grid.cell(posture)
             self.q.update(self.cell, self.action, reward, next_cell)
             if not self._choose(obs):
                 return self._end(obs, "no sub-goal left", upper_done=True)
