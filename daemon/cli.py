@@ -11,13 +11,29 @@ from standup.config.loader import ConfigError
 
 
 def _demo(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="simulated robot driven through a posture sequence, recorded for Rerun",
-                       description="Run the simulated robot from lying through a posture sequence held by the "
-                                   "PD servo; write a Rerun recording and print a summary.")
-    p.add_argument("--out", default="runs/demo.rrd", help="recording to write (default: %(default)s)")
-    p.add_argument("--sequence", help='sub-goals "hip,knee;hip,knee;..." in deg (default: built in)')
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--robot-config", help="robot.toml to use (default: the bundled one)")
+    p = sub.add_parser("demo", help="the simulated robot, the daemon and the bundled weights: stand-up trials "
+                                    "with on-line learning",
+                       description="Start the simulated robot on a private bus and the daemon with the weights "
+                                   "bundled in the package; run a learning session (stand-up trials with on-line "
+                                   "learning, the daemon's reset in between), one line per trial, a table at the "
+                                   "end, a Rerun recording. Ctrl-C stops it cleanly.")
+    p.add_argument("--out", default="runs/demo", help="directory for the recording and the session (default: %(default)s)")
+    p.add_argument("--trials", type=int, default=10, help="trials at most (default: %(default)s)")
+    p.add_argument("--successes", type=int, default=3,
+                   help="end at this stand-up; 0: run all the trials (default: %(default)s)")
+    p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: as fast as the machine goes; realtime: the robot's 1 kHz (default: %(default)s)")
+    p.add_argument("--weights", help="weights to start from (default: the bundled config/demo-weights.npz)")
+    p.add_argument("--schedule", choices=("demo", "thesis"), default="demo",
+                   help="exploration noise: demo = sigma 0.05 throughout; thesis = daemon.toml's [learning] "
+                        "(sec. 3.4: sigma 0.3 -> 0.05 over 150 trials) (default: %(default)s)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the newest session under --out from its last checkpoint")
+    p.add_argument("--max-turnovers", type=int, default=1000,
+                   help="times the demo turns a robot lying on its back over by hand (default: %(default)s)")
+    p.add_argument("--config", help="daemon.toml (default: the bundled one)")
+    p.add_argument("--sim-config", help="sim.toml of the simulated robot, e.g. config/sim-real.toml "
+                                        "(default: the bundled one)")
 
     def run(args: argparse.Namespace) -> int:
         from standup.daemon import demo
@@ -144,9 +160,11 @@ def _bus_override(args: argparse.Namespace):
     return bus
 
 
-def _logging() -> None:
+def _logging(quiet: bool = False) -> None:
+    """Log lines to stderr; `quiet`: warnings and errors only (the demo prints its own)."""
     import logging
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.WARNING if quiet else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
 def _view(sub: argparse._SubParsersAction) -> None:

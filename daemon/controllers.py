@@ -14,10 +14,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from standup.drivers.estimator import StateEstimate
-
-# The servo gains of eq. 3.18: k = 0.26 N m/deg, b = 0.017 N m s/deg, in SI.
-SERVO_K = math.degrees(0.26)
-SERVO_B = math.degrees(0.017)
+from standup.learning.episode import SERVO_B, SERVO_K
 
 
 class Controller(ABC):
@@ -74,6 +71,11 @@ class PDHold(Controller):
     def describe(self) -> dict[str, object]:
         return {"name": self.name, "hip_goal_deg": math.degrees(self.hip_goal),
                 "knee_goal_deg": math.degrees(self.knee_goal)}
+
+
+# A stand-up-like posture sequence (hip, knee) in deg: props on the head, crouches, then heads
+# for upright. The default of `standup ctl start` and of the loop and physics benchmarks.
+DEFAULT_SEQUENCE_DEG = ((-100.0, 20.0), (-140.0, 25.0), (-60.0, 10.0), (0.0, 0.0))
 
 
 class PostureSequence(Controller):

@@ -67,7 +67,7 @@ def parse_sequence(text: str) -> list[list[float]]:
 
 
 def default_sequence() -> list[list[float]]:
-    from standup.daemon.demo import DEFAULT_SEQUENCE_DEG
+    from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG
     return [list(p) for p in DEFAULT_SEQUENCE_DEG]
 
 

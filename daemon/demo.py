@@ -1,116 +1,224 @@
-"""`standup demo`: the simulated robot lying, driven through a posture sequence by the PD
-servo (the servo part of eq. 3.18), with a Rerun recording written and a summary printed.
+"""`standup demo`: the whole system on its embedded default, in one process.
 
-Each sub-goal (hip theta1, knee theta2) is held until the posture is within 10 deg of it or
-its time limit passes (sec. 3.2.3); the last sub-goal is upright. What happens, rising,
-standing or falling, is the physics'.
+The simulated robot answers on a private in-process bus (as in `standup run`); the daemon
+drives it with the learned controller on the weights bundled in the package (config/
+demo-weights.npz, made by `standup train`, see config/DEMO.md) and runs a learning session of
+sec. 3.4: stand-up trials with on-line learning, the daemon's own reset in between, a
+checkpoint after every trial. A line per trial shows progress as it goes; at the end a table of
+the trials, the Rerun recording and the session directory. Ctrl-C (SIGINT) or SIGTERM stops
+it cleanly: the trial in progress is cut short, zero torque, final checkpoint, the table of the
+trials so far, exit 0.
+
+Files under --out (default runs/demo/): standup-<time>.rrd, sessions/<time>/ (daemon/session.py),
+demo.json (what the run did: trials, stand-ups, turn-overs, how it ended). `--resume` continues
+the newest session under --out from its last checkpoint.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
+import json
+import os
+import sys
+import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from standup.daemon.recording import Recorder
-from standup.learning.task import Outcome, TaskRules, TrialJudge
-from standup.sim_bus.config import RobotConfig, load_robot_config
-from standup.sim_bus.robot import SERVO_B, SERVO_K, GroundTruth, SimRobot
+from standup.config import default_path
+from standup.daemon.states import State
 
-# Props on the head, crouches, then heads for upright (hip, knee) in deg.
-DEFAULT_SEQUENCE_DEG = ((-100.0, 20.0), (-140.0, 25.0), (-60.0, 10.0), (0.0, 0.0))
-REACH_DEG = 10.0
-SCALARS = {
-    "joints (rad)": ["hip", "knee", "hip_goal", "knee_goal"],
-    "body (rad)": ["pitch", "theta_m"],
-    "torque (N m)": ["tau_hip", "tau_knee"],
-    "height (m)": ["head_height", "hip_height"],
-}
+DEMO_WEIGHTS = "demo-weights.npz"
+# The demo's exploration noise: sec. 3.4's final sigma2 from the first trial (`--schedule demo`).
+# Sec. 3.4's own schedule starts at sigma1 = 0.3 (`--schedule thesis`, daemon.toml [learning]),
+# which the bundled weights do not survive for long (bench/RESULTS.md, E5).
+DEMO_SIGMA = 0.05
 
 
-@dataclass
-class SubgoalResult:
-    index: int
-    goal_deg: tuple[float, float]
-    reached: bool
-    t_end: float
-    theta_m_deg: float
+def configure(args) -> tuple[Any, Any, Any]:
+    """(daemon Prepared, SimConfig, bus): the bundled configs with the demo's changes: no
+    Zenoh (a daemon already serving the port would clash), armed at start, the learner
+    loaded, files under --out, the noise schedule of --schedule. Raises ConfigError (file and
+    key) before anything runs."""
+    from standup.daemon import main as dmain
+    from standup.daemon import simcmd
+
+    sim, bus = simcmd.load_sim_config(args.sim_config, "loopback", f"standup-demo-{os.getpid()}", "lockstep")
+    prep = dmain.prepare(args.config, bus=bus, timing=args.timing)
+    out = Path(args.out).resolve()
+    c = prep.cfg
+    weights = Path(args.weights).resolve() if args.weights else default_path(DEMO_WEIGHTS)
+    learning = c.learning
+    if args.schedule == "demo":
+        learning = dataclasses.replace(learning, sigma1=DEMO_SIGMA, sigma2=DEMO_SIGMA, m1=0, m2=1)
+    cfg = dataclasses.replace(
+        c,
+        zenoh=dataclasses.replace(c.zenoh, enabled=False),
+        controller=dataclasses.replace(c.controller, arm_on_start=True),
+        telemetry=dataclasses.replace(c.telemetry, dir=str(out)),
+        learning=dataclasses.replace(learning, weights=str(weights), sessions_dir=str(out / "sessions"),
+                                     trials=args.trials, stop_after_successes=args.successes),
+    )
+    return dataclasses.replace(prep, cfg=cfg), sim, bus
 
 
-def chain(t: GroundTruth, robot: SimRobot) -> list[tuple[float, float]]:
-    """The robot drawn as one strip: heel, toe, (back to) ankle, knee, hip, head."""
-    p = robot.physics.points(("heel", "toe", "link3", "knee_point", "hip_point", "head"))
-    return [(p.x[n], p.z[n]) for n in ("heel", "toe", "link3", "knee_point", "hip_point", "head")]
+class DemoSession:
+    """Starts the learning session once the daemon is ARMED, prints each trial as it ends, and
+    stops the loop when the session is over. Its hooks run on the control thread and only
+    print; reading a checkpoint to resume happens on a thread of its own.
 
+    A robot that fell forward over its foot lies on its back, and the daemon cannot turn it
+    over (its reset fails and the session ends: on a real robot a person must). The demo plays
+    that person: it puts the simulated robot back lying on its front with the test rig's reset,
+    and resumes the session from its last checkpoint; each such turn-over is counted, and after
+    `max_turnovers` the demo ends."""
 
-def run_demo(out: Path, sequence_deg=DEFAULT_SEQUENCE_DEG, subgoal_time: float = 1.5,
-             final_time: float = 3.0, seed: int = 0,
-             robot_config: RobotConfig | None = None) -> tuple[list[SubgoalResult], str]:
-    robot = SimRobot(robot_config, seed=seed)
-    rec = Recorder(out, SCALARS, batch=200)
-    rec.event(0.0, "trial", "start: lying, settled")
-    results: list[SubgoalResult] = []
-    judge = TrialJudge(TaskRules())
-    outcome = "time limit"
-    for i, (gh_deg, gk_deg) in enumerate(sequence_deg):
-        gh, gk = math.radians(gh_deg), math.radians(gk_deg)
-        final = i == len(sequence_deg) - 1
-        limit = final_time if final else subgoal_time
-        reached = False
-        t = robot.truth()
-        for _ in range(int(round(limit / robot.dt))):
-            q, v = robot.physics.q, robot.physics.v
-            robot.step(SERVO_K * (gh - q[4]) - SERVO_B * v[4], SERVO_K * (gk - q[3]) - SERVO_B * v[3])
-            t = robot.truth()
-            rec.add(t.t, {"hip": t.hip, "knee": t.knee, "hip_goal": gh, "knee_goal": gk, "pitch": t.pitch,
-                          "theta_m": t.theta_m, "tau_hip": t.tau[0], "tau_knee": t.tau[1],
-                          "head_height": t.head_height, "hip_height": t.hip_height},
-                    links=chain(t, robot), com=t.com)
-            verdict = judge.update(t.t, t.theta_m, *t.touching())
-            if verdict is not None:
-                outcome = {"stood": "stood up", "fell": "fell", "jumped": "jumped (foot left the ground)"}[verdict.value]
-                reached = verdict is Outcome.STOOD
-                break
-            if not final and math.degrees(math.hypot(t.hip - gh, t.knee - gk)) < REACH_DEG:
-                reached = True
-                break
-        rec.event(t.t, "subgoal", f"sub-goal {i + 1} ({gh_deg:.0f}, {gk_deg:.0f}) deg: "
-                  f"{'reached' if reached else 'not reached'}")
-        results.append(SubgoalResult(i + 1, (gh_deg, gk_deg), reached, t.t, math.degrees(t.theta_m)))
-        if judge.outcome is not None:
-            break
-    rec.event(robot.truth().t, "trial", f"end: {outcome}")
-    rec.close()
-    return results, outcome
+    def __init__(self, services, stop: threading.Event, prepared, cfg, nodes, max_turnovers: int = 1000) -> None:
+        self.services = services
+        self.stop = stop
+        self.cfg = cfg
+        self.nodes = nodes
+        self.max_turnovers = max_turnovers
+        self.directory = prepared.directory
+        self.session = self._session(prepared)
+        self.rows: list[dict[str, Any]] = []
+        self.started = False
+        self.turnovers = 0
+        self._resuming = False
+        self.t_wall = time.monotonic()
 
+    def _session(self, prepared):
+        from standup.daemon.session import LearningSession
+        tel = self.services.telemetry
+        return LearningSession(prepared, self.services.learner, self.cfg.learning,
+                               recording=tel.path if tel is not None else None)
 
-def parse_sequence(text: str) -> tuple[tuple[float, float], ...]:
-    """'hip,knee;hip,knee' in deg -> ((hip, knee), ...); ValueError naming the bad part."""
-    seq = []
-    for part in text.split(";"):
+    def _start(self) -> None:
+        runner = self.services.runner
+        spine = runner.spine
+        last = spine.last
+        self.session.begin(spine.controller, spine.k, last.readings.t if last is not None else 0.0)
+        runner.start(self.session)
+
+    def on_tick(self, snap) -> None:
+        runner = self.services.runner
+        if not self.started:
+            if snap.state is State.ARMED:
+                self._start()
+                self.started = True
+                print(f"session {self.directory}: up to {self.session.max_trials} trials, "
+                      f"ending at stand-up {self.session.successes_needed or '-'}", flush=True)
+            elif snap.state is State.FAULT:
+                self.stop.set()
+            return
+        if runner.session is not None or self._resuming:
+            return
+        end = self.session.end or {}
+        if (end.get("outcome") == "reset failed" and "on its back" in end.get("reason", "")
+                and self.turnovers < self.max_turnovers and runner.spine.sm.state is State.ARMED):
+            self._resuming = True
+            threading.Thread(target=self._turn_over, name="demo-turn-over", daemon=True).start()
+        else:
+            self.stop.set()
+
+    def _turn_over(self) -> None:
+        from standup.daemon.session import prepare_session
+        old = self.session
+        if old.writer is not None:
+            old.writer.join(timeout=30.0)          # the final checkpoint is on disk
+        self.nodes.reset()                         # the person: robot back lying on its front
+        self.turnovers += 1
+        print(f"  (the robot lay on its back: turned over by hand, {self.turnovers}; resuming)", flush=True)
         try:
-            hip, knee = (float(v) for v in part.split(","))
-        except ValueError:
-            raise ValueError(f"--sequence: {part!r} is not 'hip,knee' in deg") from None
-        if not (-150.0 <= hip <= 150.0 and -150.0 <= knee <= 150.0):
-            raise ValueError(f"--sequence: {part!r} is outside the joint range +-150 deg")
-        seq.append((hip, knee))
-    return tuple(seq)
+            self.session = self._session(prepare_session(self.services.learner, self.cfg.learning,
+                                                         resume=str(self.directory)))
+        except (ValueError, OSError) as e:
+            print(f"standup demo: cannot resume: {e}", file=sys.stderr, flush=True)
+            self.stop.set()
+            return
+
+        def start() -> None:
+            self._start()
+            self._resuming = False
+        self.services.runner.spine.submit(start)
+
+    def trial(self, row: dict[str, Any]) -> None:
+        if "trial" not in row:                     # the end of a session, not a trial
+            return
+        self.rows.append(row)
+        print(f"trial {row['trial']:>3}: {row['outcome']:<10} {row['subgoals']:>2} sub-goals  "
+              f"{row['duration']:5.1f} s  stand-ups {row['successes']}  "
+              f"(wall {time.monotonic() - self.t_wall:5.0f} s)", flush=True)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = f"{'trial':>5}  {'outcome':<10}  {'sub-goals':>9}  {'achieved':>8}  {'duration s':>10}  {'reset s':>7}  path (theta_m, theta1 deg)"
+    lines = [head]
+    for r in rows:
+        path = " ".join(f"({p[0]:g},{p[1]:g})" for p in r.get("path", []))
+        reset = r.get("reset_s")
+        lines.append(f"{r['trial']:>5}  {r['outcome']:<10}  {r['subgoals']:>9}  {r.get('achieved', 0):>8}  "
+                     f"{r['duration']:>10.1f}  {'-' if reset is None else f'{reset:.1f}':>7}  {path}")
+    return "\n".join(lines)
 
 
 def main(args) -> int:
-    out = Path(args.out)
-    cfg = load_robot_config(args.robot_config)
-    seq = parse_sequence(args.sequence) if args.sequence else DEFAULT_SEQUENCE_DEG
-    t0 = time.perf_counter()
-    results, outcome = run_demo(out, seq, seed=args.seed, robot_config=cfg)
-    wall = time.perf_counter() - t0
-    print(f"{'sub-goal':>8}  {'hip deg':>8}  {'knee deg':>8}  {'reached':>7}  {'t s':>6}  {'theta_m deg':>11}")
-    for r in results:
-        print(f"{r.index:>8}  {r.goal_deg[0]:>8.1f}  {r.goal_deg[1]:>8.1f}  {'yes' if r.reached else 'no':>7}  "
-              f"{r.t_end:>6.2f}  {r.theta_m_deg:>11.1f}")
-    sim_t = results[-1].t_end if results else 0.0
-    print(f"outcome: {outcome}; {sim_t:.2f} s simulated in {wall:.2f} s wall; recording: {out}")
-    print(f"view it with: standup view {out}   (or: rerun {out})")
-    return 0
+    from standup.daemon import main as dmain
+    from standup.daemon.cli import _logging
+    from standup.daemon.remote import Services
+    from standup.daemon.session import prepare_session
+    from standup.drivers.bus import open_bus
+    from standup.sim_bus.nodes import SimNodes
+    from standup.sim_bus.robot import SimRobot
+
+    prep, sim, bus = configure(args)
+    _logging(quiet=True)
+    services = Services(prep.cfg, prep.path.parent)              # loads the weights (ConfigError if bad)
+    prepared = prepare_session(services.learner, prep.cfg.learning, "latest" if args.resume else None)
+    nodes = SimNodes(SimRobot(sim.robot, seed=sim.nodes.seed), open_bus(bus), sim.nodes)
+    stop = threading.Event()
+    demo: DemoSession | None = None
+
+    def ready(spine) -> None:
+        nonlocal demo
+        services.attach(spine)
+        demo = DemoSession(services, stop, prepared, prep.cfg, nodes, args.max_turnovers)
+        services.runner.listeners.append(demo.trial)
+        spine.on_tick.append(demo.on_tick)
+
+    agent = services.learner.controller.agent
+    sim_path = Path(args.sim_config).resolve() if args.sim_config else default_path("sim.toml")
+    print(f"standup demo: simulated robot ({sim_path.name}) on a private bus, {prep.cfg.loop.timing}; "
+          f"learner {Path(prep.cfg.learning.weights).name} ({agent.trials} trials, {agent.successes} stand-ups "
+          f"in simulation, {'one-joint' if agent.params.one_joint else 'two-joint'}); Ctrl-C stops", flush=True)
+    t0 = time.monotonic()
+    try:
+        code = dmain.run_daemon(prep, stop=stop, spine_ready=ready, pump=nodes.pump)
+    finally:
+        services.close()
+        nodes.port.close()
+    # The session's own record (written and flushed by services.close), a trial cut short included.
+    log_file = prepared.directory / "trials.jsonl"
+    rows = [json.loads(line) for line in log_file.read_text().splitlines()] if log_file.exists() else []
+    print()
+    print(table(rows))
+    stood = sum(r["outcome"] == "stood" for r in rows)
+    rec = services.telemetry.path if services.telemetry else None
+    wall = time.monotonic() - t0
+    turnovers = demo.turnovers if demo is not None else 0
+    print(f"{stood} stand-ups in {len(rows)} trials, {wall:.0f} s wall; turned over by hand {turnovers} times")
+    end = demo.session.end if demo is not None else None
+    if end is not None:
+        print(f"session {end['outcome']}: {end['reason']}; files: {prepared.directory}")
+    summary = {"session": str(prepared.directory), "trials": len(rows), "stand_ups": stood,
+               "turnovers": turnovers, "end": end, "wall_s": round(wall, 1),
+               "weights": prep.cfg.learning.weights, "sim_config": str(sim_path),
+               "timing": prep.cfg.loop.timing}
+    (Path(args.out) / "demo.json").write_text(json.dumps(summary, indent=1) + "\n")
+    if rec is not None:
+        print(f"recording: {rec}\nview it with: standup view {rec}")
+    return code
+
+
+if __name__ == "__main__":       # pragma: no cover
+    sys.exit(main(None))

@@ -1,7 +1,8 @@
 """The learned controller: the hierarchical agent driving the robot from the daemon's loop.
 
 Every tick (1 ms) it applies eq. 3.18, the PD servo toward the current sub-goal plus the
-agent's learned term f(x) + sigma n, with the freshest state estimate; every
+agent's learned term f(x) + sigma n, with the freshest state estimate (for an agent of the
+one-joint robot of sec. 3.3.2, to the hip; the knee is held straight by a stiff servo); every
 `learning_period` ticks (10 ms, sec. 3.4) it gives the agent an `Observation` and takes the
 next `ServoCommand`, and the agent learns on the way exactly as it does offline
 (learning.trainer). The task rules judge the trial from kinematics: a part touches the ground
@@ -23,7 +24,7 @@ import pinocchio as pin
 from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Observation, ServoCommand
+from standup.learning.episode import KNEE_LOCK_B, KNEE_LOCK_K, Observation, ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent, TrialRecord
 from standup.learning.task import TaskRules, TrialJudge
 
@@ -102,10 +103,13 @@ class LearnedController(Controller):
         c = self.cmd
         u = self.u_max
         a_h = (self.k * (c.hip_goal - est.hip) - self.b * est.hip_rate) / u + c.hip_feedback
-        a_k = (self.k * (c.knee_goal - est.knee) - self.b * est.knee_rate) / u + c.knee_feedback
         # eq. 3.18: u_max h(.) with h(x) = (2/pi) arctan((pi/2) x)
-        return (u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_h),
-                u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_k))
+        tau_h = u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_h)
+        if self.agent.params.one_joint:
+            # sec. 3.3.2's robot, as learned offline (sim_bus.learning_env): the knee held at 0
+            return tau_h, -KNEE_LOCK_K * est.knee - KNEE_LOCK_B * est.knee_rate
+        a_k = (self.k * (c.knee_goal - est.knee) - self.b * est.knee_rate) / u + c.knee_feedback
+        return tau_h, u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_k)
 
     def telemetry(self) -> dict[str, float]:
         c = self.cmd

@@ -404,6 +404,7 @@ class LearningSession:
             self.agent,
             actor_critic=dataclasses.replace(self.agent.params.actor_critic, alpha_c=c.alpha_c, alpha_a=c.alpha_a),
             noise=dataclasses.replace(self.agent.params.noise, sigma1=c.sigma1, sigma2=c.sigma2, m1=c.m1, m2=c.m2))
+        self.agent.frozen = not c.learn
         if self.p.resumed_from is None:
             # m1, m2 of eq. 3.21 count this session's trials (sec. 3.4), as standup train --init does.
             self.agent.trials = self.agent.successes = 0
@@ -463,6 +464,7 @@ class LearningSession:
             self.writer.put(lambda: write_json(self.directory / "summary.json", summary))
             self.writer.close()
         self.store.session = None
+        self.agent.frozen = False                 # a run-time mode of this session only
         self._finished = True
         log.info("learning session %s ended (%s: %s) at trial %d", self.directory, outcome, reason, self.agent.trials)
         return result

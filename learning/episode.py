@@ -9,12 +9,22 @@ sends a `TorqueCommand` instead.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from standup.learning.task import Outcome
+
+
+# The servo gains of eq. 3.18, k = 0.26 N m/deg and b = 0.017 N m s/deg, in SI (N m/rad, N m s/rad).
+SERVO_K = math.degrees(0.26)
+SERVO_B = math.degrees(0.017)
+# The one-joint robot of sec. 3.3.2: "theta2 fixed to 0 by servo control", stiffly, whatever
+# the command says for the knee.
+KNEE_LOCK_K = 300.0   # N m/rad
+KNEE_LOCK_B = 6.0     # N m s/rad
 
 
 @dataclass(slots=True)

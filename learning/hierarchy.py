@@ -36,6 +36,11 @@ own discretisation of X. Why it exists: our robot's stand-up passes the grid's p
 deg, not within 10 (bench/RESULTS.md, E1), so with the ball the lower level must learn to
 thread a 10-deg ball in three dimensions during a throw, which it does not within 1000 trials.
 
+`frozen = True` runs the agent as it is, to evaluate it: the same choices (Boltzmann at the
+same beta) and feedback, but no exploration noise and nothing learned or counted: no critic,
+actor, Q, trace, velocity-memory or M(T) update, no INGnet allocation (only `trials` and
+`successes` count). It is a run-time mode, not part of the agent's state.
+
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
 Pure numpy, no I/O; all randomness from the Generator passed in.
@@ -137,6 +142,7 @@ class HierarchicalAgent:
         self.trials = 0
         self.successes = 0
         self.reach = p.reach_deg * D
+        self.frozen = False
         self._active = False
         # For telemetry: the lower level's latest TD error (D.21) and value V(x) (3.11).
         self.last_td_error = float("nan")
@@ -160,7 +166,9 @@ class HierarchicalAgent:
         m = self.modules.get(cell)
         if m is None:
             ac = ActorCritic(self.params.actor_critic, self.net_params, self.net_params, self.n_joints)
-            m = self.modules[cell] = Module(self.grid.point(cell), ac)
+            m = Module(self.grid.point(cell), ac)
+            if not self.frozen:           # frozen: an untrained module for this trial only
+                self.modules[cell] = m
         return m
 
     def _reached(self, posture: np.ndarray, dist: float) -> bool:
@@ -177,11 +185,26 @@ class HierarchicalAgent:
             limit = max(limit, self.t_final + self.params.hold_time + self.params.hold_margin)
         return limit
 
+    def _learn_from_trial(self, reward: float, upper_done: bool, stood: bool) -> None:
+        """The end of a trial for the upper level (3.3-3.6), M(T), and on a stand-up each
+        module's desired-velocity memory (sec. 3.2.3)."""
+        if not upper_done:
+            self.q.update(self.cell, self.action, reward, None)
+        self.depth.record_trial(self.T)
+        if stood:
+            eta = self.params.eta
+            for module, rates in self.achieved:
+                if module.desired_rates is None:
+                    module.desired_rates = rates
+                else:
+                    module.desired_rates = eta * rates + (1.0 - eta) * module.desired_rates
+
     # ---------------------------------------------------------------- the trial
     def start_trial(self, obs: Observation) -> ServoCommand:
         """A new trial from the lying robot; returns the first command."""
         self.trials += 1
-        self.q.start_trial()
+        if not self.frozen:
+            self.q.start_trial()
         self.T = 0
         self.t_final: float | None = None
         self.path: list[int] = []
@@ -218,7 +241,7 @@ class HierarchicalAgent:
             f = self.current.ac.actor.output(x)
             self._last = None
             return self._command(f)
-        sigma_s = self.params.noise.sigma_s(self.trials, final)
+        sigma_s = 0.0 if self.frozen else self.params.noise.sigma_s(self.trials, final)
         a = self.current.ac.act(x, self.rng, sigma_s)
         self.last_value = a.value
         self._last = (x, a)
@@ -254,19 +277,22 @@ class HierarchicalAgent:
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)
             r_end = 0.0 if memory is None else math.exp(
                 -float(np.sum((rates - memory) ** 2)) / (p.s_thetadot_deg_s * D) ** 2)
-            self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
+            if not self.frozen:
+                self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
             self.achieved.append((self.current, rates.copy()))
             if self.goal_cell == self.final_cell:
                 self.t_final = obs.t
                 return self._act(obs)
             reward = r_sub(SubgoalResult.SUBGOAL, obs.head_height, p.total_length) if p.use_r_sub else 0.0
             next_cell = self.grid.cell(posture)
-            self.q.update(self.cell, self.action, reward, next_cell)
+            if not self.frozen:
+                self.q.update(self.cell, self.action, reward, next_cell)
             if not self._choose(obs):
                 return self._end(obs, "no sub-goal left", upper_done=True)
             return self._act(obs)
         r = math.exp(-dist ** 2 / (p.s_theta_deg * D) ** 2) - 1.0          # eq. 3.19
-        self.last_td_error = self.current.ac.update(x_prev, a, r, x)
+        if not self.frozen:
+            self.last_td_error = self.current.ac.update(x_prev, a, r, x)
         return self._act(obs)
 
     def abort_trial(self) -> None:
@@ -274,7 +300,8 @@ class HierarchicalAgent:
         learning update: like the time limit, an interruption says nothing of the policy."""
         if not self._active:
             return
-        self.depth.record_trial(self.T)
+        if not self.frozen:
+            self.depth.record_trial(self.T)
         self.record = TrialRecord(trial=self.trials, outcome="aborted", subgoals=self.T,
                                   achieved=len(self.achieved), performance=self.performance,
                                   duration=self.t_last,
@@ -288,20 +315,14 @@ class HierarchicalAgent:
             # The final goal was reached: R_sub = 1, and R_main = 1 if it stood (3.8-3.10).
             reward = (1.0 if p.use_r_sub else 0.0) + (1.0 if stood else 0.0)
         else:
-            if outcome in (Outcome.FELL.value, Outcome.JUMPED.value) and self._last is not None:
+            if outcome in (Outcome.FELL.value, Outcome.JUMPED.value) and self._last is not None and not self.frozen:
                 x_prev, a = self._last
                 self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=p.fall_reward)
             reward = 0.0
-        if not upper_done:
-            self.q.update(self.cell, self.action, reward, None)
-        self.depth.record_trial(self.T)
         if stood:
             self.successes += 1
-            for module, rates in self.achieved:
-                if module.desired_rates is None:
-                    module.desired_rates = rates
-                else:
-                    module.desired_rates = p.eta * rates + (1.0 - p.eta) * module.desired_rates
+        if not self.frozen:
+            self._learn_from_trial(reward, upper_done, stood)
         self.record = TrialRecord(
             trial=self.trials, outcome=outcome, subgoals=self.T, achieved=len(self.achieved),
             performance=self.performance, duration=obs.t,

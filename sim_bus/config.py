@@ -63,11 +63,12 @@ class Joints:
 @dataclass(frozen=True)
 class MassScale:
     """Each link's mass (and inertia, same radius of gyration) times this, against the URDF's
-    Table 3.3 values: a robot that is not the one the learner was trained on."""
+    Table 3.3 values: a robot that is not the one the learner was trained on. Optional in
+    robot.toml (absent: 1.0 each, the robot as modelled; config/robot-real.toml sets it)."""
 
-    link1: float = bounded(0.1, 10.0)
-    link2: float = bounded(0.1, 10.0)
-    link3: float = bounded(0.1, 10.0)
+    link1: float = bounded(0.1, 10.0, default=1.0)
+    link2: float = bounded(0.1, 10.0, default=1.0)
+    link3: float = bounded(0.1, 10.0, default=1.0)
 
 
 @dataclass(frozen=True)
@@ -130,10 +131,10 @@ class RobotConfig:
     contact: Contact
     joint_stops: JointStops
     joints: Joints
-    mass_scale: MassScale
     friction_model: FrictionModel
     sensors: Sensors
     start: Start
+    mass_scale: MassScale = MassScale()
     model: UrdfModel | None = field(default=None, init=False)  # from the URDF, not from TOML
 
     def with_model(self, model: UrdfModel) -> "RobotConfig":

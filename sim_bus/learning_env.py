@@ -24,13 +24,10 @@ import numpy as np
 
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Command, Observation, TorqueCommand
+from standup.learning.episode import KNEE_LOCK_B, KNEE_LOCK_K, Command, Observation, TorqueCommand
 from standup.learning.task import TaskRules, TrialJudge
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
-
-KNEE_LOCK_K = 300.0   # N m/rad: "theta2 fixed to 0 by servo control" (sec. 3.3.2)
-KNEE_LOCK_B = 6.0     # N m s/rad
 
 
 class SimLearningEnv:

@@ -13,13 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from standup.learning.episode import SERVO_B, SERVO_K
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.physics import Physics
 from standup.sim_bus.sensors import SensorModel, SensorSample
-
-# The thesis's servo gains (eq. 3.18), used to hold the joints straight while the robot settles.
-SERVO_K = math.degrees(0.26)     # N m/rad  (0.26 N m/deg)
-SERVO_B = math.degrees(0.017)    # N m s/rad (0.017 N m s/deg)
 
 
 @dataclass(frozen=True)

@@ -1,68 +1,114 @@
-"""`standup demo` end to end as a real process: summary printed, a readable .rrd written."""
+"""`standup demo` end to end as a real process: the simulated robot, the daemon and the bundled
+weights run learning trials; per-trial lines and a table printed, a readable .rrd and a session
+directory written; SIGINT stops it cleanly; bad inputs stop it before anything runs."""
 
 from __future__ import annotations
 
-import os
-import shutil
+import json
+import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import rerun as rr
 
 from standup.config import default_path
+from standup.learning.weights import read_weights
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 
 
-def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([*STANDUP, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+def run(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*STANDUP, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def entity_rows(path: Path) -> dict[str, int]:
     """Rows per entity path in a recording, read back with Rerun's own reader."""
     rows: dict[str, int] = {}
-    reader = rr.chunk.RrdReader(str(path))
-    for chunk in reader.stream():
+    for chunk in rr.chunk.RrdReader(str(path)).stream():
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
     return rows
 
 
-def test_demo_writes_recording_and_summary(tmp_path):
-    out = tmp_path / "demo.rrd"
-    p = run("demo", "--out", str(out), cwd=tmp_path)
+def test_demo_runs_learning_trials_with_the_bundled_weights(tmp_path):
+    p = run("demo", "--trials", "2", "--successes", "0", "--out", str(tmp_path / "demo"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert "outcome:" in p.stdout and "sub-goal" in p.stdout
-    lines = [l for l in p.stdout.splitlines() if l.strip()[:1].isdigit()]
-    assert len(lines) >= 1
-    rows = entity_rows(out)
-    ticks = rows["/state/hip"]
-    assert ticks > 300                                   # one row per 1 ms tick
-    for name in ("/state/knee", "/state/pitch", "/state/theta_m", "/state/tau_hip", "/robot/com"):
-        assert rows[name] == ticks
-    assert rows["/robot/links"] == ticks
-    assert any(k.startswith("/events/") for k in rows)
-    verify = subprocess.run([os.path.join(os.path.dirname(sys.executable), "rerun"), "rrd", "verify", str(out)],
-                            capture_output=True, text=True, timeout=60)
-    assert verify.returncode == 0, verify.stderr
+    out = p.stdout
+    # the bundled learner, trained offline by `standup train`
+    header, _ = read_weights(default_path("demo-weights.npz"))
+    assert header["agent"]["trials"] >= 100 and header["agent"]["successes"] >= 1
+    assert "demo-weights.npz" in out and "one-joint" in out
+    live = [line for line in out.splitlines() if re.match(r"trial +\d+:", line)]
+    assert [line.split(":")[0] for line in live] == ["trial   1", "trial   2"]
+    [session] = list((tmp_path / "demo" / "sessions").iterdir())
+    rows = [json.loads(line) for line in (session / "trials.jsonl").read_text().splitlines()]
+    assert [r["trial"] for r in rows] == [1, 2]
+    assert all(r["outcome"] in ("stood", "fell", "jumped", "time limit") and r["subgoals"] >= 1 for r in rows)
+    # the table: one row per trial, as recorded
+    lines = out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.split()[:2] == ["trial", "outcome"]) + 1
+    end = next(i for i, line in enumerate(lines) if i > start and " stand-ups in " in line)
+    table = [line.split() for line in lines[start:end]]
+    assert [(int(t[0]), t[1]) for t in table] == [(r["trial"], r["outcome"].split()[0]) for r in rows]
+    assert "session trials done: 2 trials" in out and sorted(session.glob("checkpoint-*.npz"))
+    source = json.loads((session / "source.json").read_text())
+    assert source["path"].endswith("demo-weights.npz")
+    # the recording: every tick at 100 Hz, and the trials as events
+    [rrd] = list((tmp_path / "demo").glob("standup-*.rrd"))
+    entities = entity_rows(rrd)
+    sim_s = sum(r["duration"] + (r.get("reset_s") or 0.0) for r in rows)
+    assert entities["/state/hip"] >= 0.9 * sim_s * 100
+    assert any(k.startswith("/events") or k.startswith("/trials") for k in entities), sorted(entities)
+    assert f"standup view {rrd}" in out
 
 
-def test_demo_refuses_bad_config_and_bad_sequence(tmp_path):
-    for name in ("robot.toml", "robot.urdf"):
-        shutil.copy(default_path(name), tmp_path / name)
-    toml = tmp_path / "robot.toml"
-    toml.write_text(toml.read_text().replace("normal_damping = 500.0", "normal_damping = -5.0"))
-    p = run("demo", "--robot-config", str(toml), "--out", str(tmp_path / "x.rrd"), cwd=tmp_path)
-    assert p.returncode == 2
-    assert f"{toml}: contact.normal_damping" in p.stderr and "out of range" in p.stderr
-    assert not (tmp_path / "x.rrd").exists()
-    p = run("demo", "--sequence=-50,10;oops", "--out", str(tmp_path / "y.rrd"), cwd=tmp_path)
-    assert p.returncode == 2 and "'oops'" in p.stderr
-    assert not (tmp_path / "y.rrd").exists()
+def test_ctrl_c_stops_the_demo_cleanly_with_the_trials_so_far(tmp_path):
+    proc = subprocess.Popen([*STANDUP, "demo", "--trials", "50", "--successes", "0", "--out", str(tmp_path / "d")],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    t_end = time.monotonic() + 240
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("trial   1:"):
+                break
+            assert time.monotonic() < t_end, "".join(lines)
+        time.sleep(1.0)                                  # into the next reset or trial
+        proc.send_signal(signal.SIGINT)
+        rest, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    out = "".join(lines) + rest
+    assert "session shutdown: signal SIGINT" in out
+    [session] = list((tmp_path / "d" / "sessions").iterdir())
+    summary = json.loads((session / "summary.json").read_text())
+    rows = [json.loads(line) for line in (session / "trials.jsonl").read_text().splitlines()]
+    assert 1 <= len(rows) < 50 and summary["trials"] == len(rows)
+    header, _ = read_weights(sorted(session.glob("checkpoint-*.npz"))[-1])
+    assert header["agent"]["trials"] == len(rows)           # the final checkpoint holds every trial
+
+
+def test_bad_inputs_stop_the_demo_before_it_runs(tmp_path):
+    sim = tmp_path / "sim.toml"
+    sim.write_text(default_path("sim.toml").read_text().replace("status_period = 10", "status_period = 0")
+                   .replace('robot = "robot.toml"', f'robot = "{default_path("robot.toml")}"'))
+    p = run("demo", "--sim-config", str(sim), "--out", str(tmp_path / "a"), cwd=tmp_path, timeout=60)
+    assert p.returncode == 2 and f"{sim}: nodes.status_period" in p.stderr
+    bad = tmp_path / "bad.npz"
+    data = default_path("demo-weights.npz").read_bytes()
+    bad.write_bytes(data[: len(data) // 2])
+    p = run("demo", "--weights", str(bad), "--out", str(tmp_path / "b"), cwd=tmp_path, timeout=60)
+    assert p.returncode == 2 and "learning.weights" in p.stderr and str(bad) in p.stderr
+    for d in ("a", "b"):
+        assert not (tmp_path / d).exists()                 # nothing written
 
 
 @pytest.mark.parametrize("sub", ["demo", "view"])
 def test_subcommands_have_help(sub, tmp_path):
-    p = run(sub, "--help", cwd=tmp_path)
+    p = run(sub, "--help", cwd=tmp_path, timeout=60)
     assert p.returncode == 0 and "usage: standup " + sub in p.stdout

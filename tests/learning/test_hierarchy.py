@@ -195,3 +195,44 @@ def test_with_learning_params_changes_rates_and_noise_schedule_keeping_what_was_
     agent.start_trial(lying())
     with pytest.raises(RuntimeError, match="between trials"):
         with_learning_params(agent, noise=noise)
+
+
+def test_a_frozen_agent_learns_nothing_and_explores_not_at_all():
+    from standup.learning.hierarchy import agent_state
+    from standup.learning.trainer import train
+
+    agent, env, _ = _trained(4, seed=2)
+    _, before = agent_state(agent)
+    agent.frozen = True
+    records = train(agent, env, 3)                       # 3 more trials, frozen
+    _, after = agent_state(agent)
+    assert agent.trials == 7 and len(records) == 3
+    assert before.keys() == after.keys()                 # no module made, no unit allocated
+    for k in before:
+        np.testing.assert_array_equal(before[k], after[k], err_msg=k)
+    # no exploration: the command is the servo plus f(x) of the module's actor, nothing more
+    o = env.reset()
+    cmd = agent.start_trial(o)
+    f = agent.current.ac.actor.output(agent.lower_state(o))
+    assert (cmd.hip_feedback, cmd.knee_feedback) == pytest.approx(tuple(f))
+    agent.abort_trial()
+    agent.frozen = False                                 # and learning again when thawed
+    train(agent, env, 1)
+    _, thawed = agent_state(agent)
+    assert thawed["depth"].sum() == after["depth"].sum() + 1              # M(T) counts the trial
+    assert any(not np.array_equal(after[k], thawed[k]) for k in after if k.endswith("_weights"))
+
+
+@pytest.mark.parametrize("reach, achieved", [("ball", False), ("cell", True)])
+def test_reach_ball_is_ten_degrees_and_cell_is_the_goals_grid_cell(reach, achieved):
+    agent = HierarchicalAgent(HRLParams(reach=reach), np.random.default_rng(3))
+    agent.start_trial(lying())
+    g = np.degrees(agent.grid.point(agent.goal_cell))
+    # 12 deg in theta_m and 12 deg in theta1 off the goal: 17 deg away, inside its cell
+    # (half steps: 15 deg in theta_m, 25 deg in theta1, 12.5 deg in theta2)
+    near = (g[0] - 12 if g[0] > 45 else g[0] + 12, g[1] + 12 if g[1] < -75 else g[1] - 12, g[2])
+    assert agent.grid.cell(np.radians(near)) == agent.goal_cell
+    agent.step(obs(0.01, *near))
+    assert (len(agent.achieved) == 1) is achieved
+    with pytest.raises(ValueError, match="reach"):
+        HRLParams(reach="sphere")
