@@ -18,9 +18,11 @@ import dataclasses
 import io
 import json
 import multiprocessing as mp
+import queue
 import sys
 import time
 import zipfile
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,7 @@ import numpy as np
 from standup.config import default_path
 from standup.config.loader import bounded, choice, load_toml
 from standup.learning import weights
-from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord
+from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord, with_learning_params
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.trainer import run_trial
 from standup.learning.weights import WeightsError, load_weights, robot_fingerprint, save_weights, write_atomic
@@ -159,8 +161,12 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
             lines = trials_file.read_text().splitlines()
             records = [json.loads(l) for l in lines[:agent.trials]]
     elif job.init_weights is not None:
+        # Transfer (sec. 3.4): what the weights learned, with this config's learning rates and
+        # noise schedule, counting trials from 0.
         agent = load_agent(job.init_weights, fp, cfg, check_params=False)
         agent.trials = agent.successes = 0
+        if isinstance(agent, HierarchicalAgent):
+            with_learning_params(agent, cfg.agent.actor_critic, cfg.agent.noise)
     else:
         agent = new_agent(cfg, job.seed)
     with trials_file.open("w") as f:
@@ -261,27 +267,30 @@ def train_seeds(cfg: TrainConfig, path: Path, out: Path, seeds: list[int], worke
     (out).mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps({"config_file": str(path), "seeds": seeds,
                                                  "config": dataclasses.asdict(cfg)}, indent=1, default=str))
+    # One process per seed at most `workers` at a time (ProcessPoolExecutor: multiprocessing's
+    # Pool with one worker stalled after its first task here, its handler thread spinning).
     ctx = mp.get_context("fork")
     manager = ctx.Manager()
     q = manager.Queue()
     state = {s: (0, 0) for s in seeds}
     t0 = time.perf_counter()
-    with ctx.Pool(min(workers, len(jobs))) as pool:
-        result = pool.map_async(_worker, [(j, q) for j in jobs], chunksize=1)
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
+        futures = [pool.submit(_worker, (j, q)) for j in jobs]
         tty = sys.stdout.isatty()
         last = 0.0
-        while not result.ready() or not q.empty():
+        while not all(f.done() for f in futures) or not q.empty():
             try:
                 seed, trials, succ = q.get(timeout=0.5)
                 state[seed] = (trials, succ)
-            except Exception:
+            except queue.Empty:
                 pass
             now = time.perf_counter()
             if now - last > (0.5 if tty else 30.0):
                 last = now
                 line = " ".join(f"s{s}:{t}/{cfg.trials}({n}✓)" for s, (t, n) in state.items())
                 print(("\r" if tty else "") + f"[{now - t0:6.0f} s] {line}", end="" if tty else "\n", flush=True)
-        summaries = result.get()
+        summaries = [f.result() for f in futures]
+    manager.shutdown()
     if sys.stdout.isatty():
         print()
     records = {s: [json.loads(l) for l in (out / f"seed_{s}" / "trials.jsonl").read_text().splitlines()] for s in seeds}
