@@ -277,8 +277,8 @@ def velocity_bench(seconds: float, cutoffs=(20.0, 40.0, 80.0, 160.0)) -> dict:
 
 # ------------------------------------------------------------------------------ main
 
-def write(result: dict) -> Path:
-    out = Path(__file__).parent / "results" / "loop.json"
+def write(result: dict, name: str = "loop") -> Path:
+    out = Path(__file__).parent / "results" / f"{name}.json"
     write_atomic(out, json.dumps(result, indent=2).encode())
     return out
 
@@ -295,6 +295,8 @@ def table(fig: dict) -> str:
                      f"{r['load_before'][0]} / {r['load_after'][0]} |")
     lines.append(f"\ntargets: lateness median < {TARGETS['lateness_median_us']:.0f} us, p99 < "
                  f"{TARGETS['lateness_p99_us']:.0f} us; SYNC-to-command p99 < {TARGETS['cycle_p99_us']:.0f} us\n")
+    if "lockstep" not in fig:
+        return "\n".join(lines)
     lines += ["| lockstep, whole bus path | ticks/s | x real time | target | SYNC-to-command median / p99 |",
               "|---|---|---|---|---|"]
     for name, r in fig["lockstep"].items():
@@ -318,17 +320,36 @@ def table(fig: dict) -> str:
     return "\n".join(lines)
 
 
+REALTIME = {"process": ("process (udp_multicast, standup sim)", run_process_sim),
+            "thread": ("thread (virtual bus)", run_thread_sim),
+            "same-thread": ("same thread (standup run, loopback bus)", run_same_thread_sim)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="each real-time run (default 60)")
     ap.add_argument("--lockstep-seconds", type=float, default=10.0, help="each lockstep run (default 10)")
     ap.add_argument("--motion-seconds", type=float, default=7.5, help="velocity bench motion (default 7.5)")
     ap.add_argument("--skip-realtime", action="store_true", help="only the lockstep and velocity parts")
+    ap.add_argument("--only-realtime", choices=sorted(REALTIME),
+                    help="only this real-time run, written to bench/results/loop_<name>.json")
     args = ap.parse_args()
     import logging
     logging.basicConfig(level=logging.WARNING)
     fig: dict = {"machine": {"cpus": os.cpu_count(), "load_start": load(), "busy_processes": busy_processes(),
                              "python": sys.version.split()[0]}}
+    if args.only_realtime:
+        label, run = REALTIME[args.only_realtime]
+        fig["realtime"] = {label: run("realtime", args.seconds)}
+        fig["machine"]["load_end"] = load()
+        fig["targets"] = TARGETS
+        out = write({"experiment": "daemon_loop_realtime", "figures": fig, "runs": 1,
+                     "date": datetime.date.today().isoformat(),
+                     "command": " ".join(["python", "bench/bench_loop.py", *sys.argv[1:]])},
+                    "loop_" + args.only_realtime.replace("-", "_"))
+        print(table(fig))
+        print(f"\nload {fig['machine']['load_start']} -> {fig['machine']['load_end']}; written: {out}")
+        return
     fig["velocity"] = velocity_bench(args.motion_seconds)
     fig["lockstep"] = {"one process, same thread (standup run, loopback bus)": run_same_thread_sim("lockstep", args.lockstep_seconds),
                        "one process (virtual bus, sim thread)": run_thread_sim("lockstep", args.lockstep_seconds),
