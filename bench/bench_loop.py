@@ -117,6 +117,8 @@ def run_spine(bus: BusConfig, timing: str, seconds: float, pump=None) -> dict:
     # out of the measured path (missing frames are counted and reported instead).
     prep.cfg = dataclasses.replace(prep.cfg, controller=HOLD,
                                    safety=dataclasses.replace(prep.cfg.safety, stale_ticks=1000))
+    if SPIN_US is not None:
+        prep.cfg = dataclasses.replace(prep.cfg, loop=dataclasses.replace(prep.cfg.loop, spin_us=SPIN_US))
     stop = threading.Event()
     box: dict = {}
 
@@ -320,6 +322,9 @@ def table(fig: dict) -> str:
     return "\n".join(lines)
 
 
+SPIN_US: float | None = None       # --spin-us: the loop's [loop] spin_us for this run
+
+
 REALTIME = {"process": ("process (udp_multicast, standup sim)", run_process_sim),
             "thread": ("thread (virtual bus)", run_thread_sim),
             "same-thread": ("same thread (standup run, loopback bus)", run_same_thread_sim)}
@@ -333,7 +338,10 @@ def main() -> None:
     ap.add_argument("--skip-realtime", action="store_true", help="only the lockstep and velocity parts")
     ap.add_argument("--only-realtime", choices=sorted(REALTIME),
                     help="only this real-time run, written to bench/results/loop_<name>.json")
+    ap.add_argument("--spin-us", type=float, help="override daemon.toml's [loop] spin_us")
     args = ap.parse_args()
+    global SPIN_US
+    SPIN_US = args.spin_us
     import logging
     logging.basicConfig(level=logging.WARNING)
     fig: dict = {"machine": {"cpus": os.cpu_count(), "load_start": load(), "busy_processes": busy_processes(),
