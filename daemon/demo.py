@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import queue
 import sys
 import threading
 import time
@@ -62,10 +63,32 @@ def configure(args) -> tuple[Any, Any, Any]:
     return dataclasses.replace(prep, cfg=cfg), sim, bus
 
 
+class Printer:
+    """Lines to stdout from a thread of their own: the control thread only queues them, so a
+    slow terminal or a full pipe never holds up a tick."""
+
+    def __init__(self) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="demo-print", daemon=True)
+        self._thread.start()
+
+    def __call__(self, line: str) -> None:
+        self._q.put(line)
+
+    def _run(self) -> None:
+        while (line := self._q.get()) is not None:
+            print(line, flush=True)
+
+    def close(self) -> None:
+        """Print what is queued, then stop."""
+        self._q.put(None)
+        self._thread.join(timeout=10.0)
+
+
 class DemoSession:
     """Starts the learning session once the daemon is ARMED, prints each trial as it ends, and
     stops the loop when the session is over. Its hooks run on the control thread and only
-    print; reading a checkpoint to resume happens on a thread of its own.
+    queue lines (`say`, a Printer); reading a checkpoint to resume happens on a thread of its own.
 
     A robot that fell forward over its foot lies on its back, and the daemon cannot turn it
     over (its reset fails and the session ends: on a real robot a person must). The demo plays
@@ -73,7 +96,9 @@ class DemoSession:
     and resumes the session from its last checkpoint; each such turn-over is counted, and after
     `max_turnovers` the demo ends."""
 
-    def __init__(self, services, stop: threading.Event, prepared, cfg, nodes, max_turnovers: int = 1000) -> None:
+    def __init__(self, services, stop: threading.Event, prepared, cfg, nodes, max_turnovers: int = 1000,
+                 say=print) -> None:
+        self.say = say
         self.services = services
         self.stop = stop
         self.cfg = cfg
@@ -106,8 +131,8 @@ class DemoSession:
             if snap.state is State.ARMED:
                 self._start()
                 self.started = True
-                print(f"session {self.directory}: up to {self.session.max_trials} trials, "
-                      f"ending at stand-up {self.session.successes_needed or '-'}", flush=True)
+                self.say(f"session {self.directory}: up to {self.session.max_trials} trials, "
+                         f"ending at stand-up {self.session.successes_needed or '-'}")
             elif snap.state is State.FAULT:
                 self.stop.set()
             return
@@ -128,7 +153,7 @@ class DemoSession:
             old.writer.join(timeout=30.0)          # the final checkpoint is on disk
         self.nodes.reset()                         # the person: robot back lying on its front
         self.turnovers += 1
-        print(f"  (the robot lay on its back: turned over by hand, {self.turnovers}; resuming)", flush=True)
+        self.say(f"  (the robot lay on its back: turned over by hand, {self.turnovers}; resuming)")
         try:
             self.session = self._session(prepare_session(self.services.learner, self.cfg.learning,
                                                          resume=str(self.directory)))
@@ -146,9 +171,9 @@ class DemoSession:
         if "trial" not in row:                     # the end of a session, not a trial
             return
         self.rows.append(row)
-        print(f"trial {row['trial']:>3}: {row['outcome']:<10} {row['subgoals']:>2} sub-goals  "
-              f"{row['duration']:5.1f} s  stand-ups {row['successes']}  "
-              f"(wall {time.monotonic() - self.t_wall:5.0f} s)", flush=True)
+        self.say(f"trial {row['trial']:>3}: {row['outcome']:<10} {row['subgoals']:>2} sub-goals  "
+                 f"{row['duration']:5.1f} s  stand-ups {row['successes']}  "
+                 f"(wall {time.monotonic() - self.t_wall:5.0f} s)")
 
 
 def table(rows: list[dict[str, Any]]) -> str:
@@ -178,11 +203,12 @@ def main(args) -> int:
     nodes = SimNodes(SimRobot(sim.robot, seed=sim.nodes.seed), open_bus(bus), sim.nodes)
     stop = threading.Event()
     demo: DemoSession | None = None
+    printer = Printer()
 
     def ready(spine) -> None:
         nonlocal demo
         services.attach(spine)
-        demo = DemoSession(services, stop, prepared, prep.cfg, nodes, args.max_turnovers)
+        demo = DemoSession(services, stop, prepared, prep.cfg, nodes, args.max_turnovers, say=printer)
         services.runner.listeners.append(demo.trial)
         spine.on_tick.append(demo.on_tick)
 
@@ -197,6 +223,7 @@ def main(args) -> int:
     finally:
         services.close()
         nodes.port.close()
+        printer.close()
     # The session's own record (written and flushed by services.close), a trial cut short included.
     log_file = prepared.directory / "trials.jsonl"
     rows = [json.loads(line) for line in log_file.read_text().splitlines()] if log_file.exists() else []
