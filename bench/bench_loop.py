@@ -45,8 +45,7 @@ from standup.config import default_path
 from standup.daemon import main as dmain
 from standup.daemon.clock import TimingStats
 from standup.daemon.config import ControllerConfig
-from standup.daemon.controllers import PostureSequence
-from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG
+from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG, PostureSequence
 from standup.drivers.bus import BusConfig, open_bus
 from standup.learning.weights import write_atomic
 from standup.drivers.estimator import DirtyDerivative, StateEstimator

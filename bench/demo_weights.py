@@ -36,7 +36,7 @@ from standup.config import default_path  # noqa: E402
 from standup.daemon import traincmd  # noqa: E402
 from standup.learning.hierarchy import with_learning_params  # noqa: E402
 from standup.learning.trainer import run_trial  # noqa: E402
-from standup.learning.weights import load_weights, read_weights  # noqa: E402
+from standup.learning.weights import load_weights, read_weights, write_atomic  # noqa: E402
 from standup.sim_bus.learning_env import SimLearningEnv  # noqa: E402
 
 
@@ -51,12 +51,13 @@ def session_config(trials: int) -> traincmd.TrainConfig:
 
 
 def evaluate(path: Path, trials: int, sigma: float, seed: int = 101) -> dict:
-    """Stand-ups of the weights in `path` with learning off and exploration sigma."""
+    """Stand-ups of the weights in `path`, frozen, with exploration noise sigma (sigma0 = 0 for
+    the final sub-goal, as in training)."""
     header, _ = read_weights(path)
     agent, _ = load_weights(path, header["robot_fingerprint"])
     p = agent.params
-    with_learning_params(agent, dataclasses.replace(p.actor_critic, alpha_c=0.0, alpha_a=0.0),
-                         dataclasses.replace(p.noise, sigma0=0.0, sigma1=sigma, sigma2=sigma))
+    with_learning_params(agent, noise=dataclasses.replace(p.noise, sigma0=0.0, sigma1=sigma, sigma2=sigma))
+    agent.frozen = True                       # nothing learned across the evaluation's trials
     env = SimLearningEnv(seed=seed, one_joint=p.one_joint)
     outcomes = [run_trial(agent, env).outcome for _ in range(trials)]
     return {"trials": trials, "sigma": sigma, "stood": outcomes.count("stood"),
@@ -94,7 +95,7 @@ def main() -> int:
                             "wall_s": train["wall_s"]}
     res |= {"wall_s": round(time.perf_counter() - t0, 1), "date": dt.date.today().isoformat(),
             "command": "python bench/demo_weights.py " + " ".join(sys.argv[1:])}
-    (HERE / "results" / "demo_weights.json").write_text(json.dumps(res, indent=1) + "\n")
+    write_atomic(HERE / "results" / "demo_weights.json", (json.dumps(res, indent=1) + "\n").encode())
     print(f"chosen: {chosen} ({evals[chosen]['path']})")
     if a.fine_tune:
         print(f"fine-tuned with sec. 3.4's schedule: {res['fine_tune']}")

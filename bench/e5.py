@@ -14,14 +14,14 @@ trials, ended at the 5th stand-up (Fig. 3.17).
   (bench/runs/<source>/seed_S/checkpoint.npz, committed, the same as its final.npz;
   `python bench/reproduce.py <source>` makes them).
 - scratch: as many runs from untrained weights of the same agent (seeds 0, 1, ...).
-- frozen: each transfer run's weights for 20 trials with the learner frozen ([learning]
-  learn = false: no learning, no exploration noise), on the perturbed robot and, as the
+- frozen: each transfer run's weights for 20 trials with the learner frozen and no exploration
+  noise (`standup demo --frozen --schedule none`), on the perturbed robot and, as the
   reference, on the nominal one (config/sim.toml): how much of the controller survives the
   change of robot before any learning.
 Thesis: 6 of 7 runs stood within 200 trials, 164 trials on average to the 5th success.
 
-Runs in bench/runs/E5/<kind>/seed_S/ (session directory, .rrd, demo.json); a run with a
-demo.json is done, an interrupted one resumes from its last checkpoint. The summary goes to
+Runs in bench/runs/E5/<kind>/seed_S/ (session directory, .rrd, demo.json); a run whose
+demo.json says it ran to its end is done, an interrupted one resumes from its last checkpoint. The summary goes to
 bench/results/E5.json.
 """
 
@@ -45,7 +45,7 @@ from reproduce import config_for  # noqa: E402
 
 from standup.config import default_path  # noqa: E402
 from standup.learning.hierarchy import HierarchicalAgent  # noqa: E402
-from standup.learning.weights import read_weights, robot_fingerprint, save_weights  # noqa: E402
+from standup.learning.weights import read_weights, robot_fingerprint, save_weights, write_atomic  # noqa: E402
 
 THESIS = {"runs_standing_within_200": 6, "of_runs": 7, "mean_trials_to_5th_success": 164}
 FROZEN_TRIALS = 20
@@ -66,34 +66,36 @@ def scratch_weights(source: str, seed: int, path: Path) -> Path:
     return path
 
 
-def frozen_config(directory: Path) -> Path:
-    """daemon.toml with the learner frozen (and absolute paths to the bundled files)."""
-    text = default_path("daemon.toml").read_text()
-    text = text.replace('robot = "robot.toml"', f'robot = "{default_path("robot.toml")}"')
-    text = text.replace('config = "zenoh.json5"', f'config = "{default_path("zenoh.json5")}"')
-    text = text.replace("learn = true ", "learn = false")
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / "daemon-frozen.toml"
-    path.write_text(text)
-    return path
+FINISHED = ("trials done", "successes reached")
+
+
+def finished(out: Path) -> dict | None:
+    """The run's demo.json if it ran to its end (not stopped by a signal or a failure)."""
+    done = out / "demo.json"
+    if not done.exists():
+        return None
+    demo = json.loads(done.read_text())
+    return demo if (demo.get("end") or {}).get("outcome") in FINISHED else None
 
 
 def run_one(weights: Path, out: Path, trials: int, successes: int, sim: str = "sim-real.toml",
-            config: Path | None = None) -> dict:
-    done = out / "demo.json"
-    if done.exists():
-        return json.loads(done.read_text())
+            frozen: bool = False) -> dict:
+    demo = finished(out)
+    if demo is not None:
+        return demo
     resume = (out / "sessions").is_dir() and any((out / "sessions").glob("*/checkpoint-*.npz"))
     cmd = [sys.executable, "-m", "standup.daemon.cli", "demo", "--sim-config", str(default_path(sim)),
            "--weights", str(weights), "--trials", str(trials), "--successes", str(successes),
-           "--timing", "lockstep", "--schedule", "thesis", "--out", str(out)]
-    cmd += (["--resume"] if resume else []) + (["--config", str(config)] if config else [])
+           "--timing", "lockstep", "--out", str(out)]
+    cmd += ["--frozen", "--schedule", "none"] if frozen else ["--schedule", "thesis"]
+    cmd += ["--resume"] if resume else []
     out.mkdir(parents=True, exist_ok=True)
     with (out / "demo.log").open("a") as log:
         p = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)
-    if p.returncode != 0 or not done.exists():
-        raise SystemExit(f"E5 run {out} failed (exit {p.returncode}); see {out / 'demo.log'}")
-    return json.loads(done.read_text())
+    demo = finished(out)
+    if p.returncode != 0 or demo is None:
+        raise SystemExit(f"E5 run {out} did not finish (exit {p.returncode}); see {out / 'demo.log'}")
+    return demo
 
 
 def rows_of(out: Path) -> list[dict]:
@@ -117,13 +119,42 @@ def summarise(kind_runs: dict[str, list[tuple[int, Path]]], needed: int, max_tri
                         "first_stand_up": stood[0] if stood else None,
                         "trial_of_5th": stood[needed - 1] if len(stood) >= needed else None,
                         "turnovers": demo.get("turnovers"), "wall_s": demo.get("wall_s"),
-                        "finished": bool(demo)})
+                        "finished": (demo.get("end") or {}).get("outcome") in FINISHED})
         reached = [r for r in per if r["trial_of_5th"] is not None]
         out[kind] = {"runs": per, "of_runs": len(per),
                      "runs_reaching_5_within_%d" % max_trials: len(reached),
                      "runs_with_a_stand_up": sum(r["stand_ups"] > 0 for r in per),
                      "mean_trials_to_5th": float(np.mean([r["trial_of_5th"] for r in reached])) if reached else None}
     return out
+
+
+def plot(kind_runs: dict[str, list[tuple[int, Path]]], path: Path, max_trials: int) -> Path:
+    """Cumulative stand-ups against trials, one line per run, transfer against scratch."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colours = {"transfer": "tab:blue", "scratch": "tab:grey"}
+    for kind, runs in kind_runs.items():
+        for i, (seed, d) in enumerate(runs):
+            rows = rows_of(d)
+            if not rows:
+                continue
+            stood = np.cumsum([r["outcome"] == "stood" for r in rows])
+            ax.step(np.arange(1, len(rows) + 1), stood, where="post", color=colours.get(kind, "k"), alpha=0.8,
+                    label=kind if i == 0 else None)
+    ax.axhline(5, color="tab:red", lw=0.8, ls="--", label="5th stand-up (Fig. 3.17)")
+    ax.axvline(164, color="tab:green", lw=0.8, ls=":", label="thesis: 164 trials on average")
+    ax.set_xlim(0, max_trials)
+    ax.set_xlabel("trial on the perturbed robot")
+    ax.set_ylabel("stand-ups so far")
+    ax.set_title("E5: learning on the perturbed robot through the CAN path (sec. 3.4)")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main() -> int:
@@ -149,10 +180,9 @@ def main() -> int:
         read_weights(w)                      # a bad file stops here, before any run
     t0 = time.perf_counter()
     if not a.summary_only:
-        frozen = frozen_config(base)
-        jobs = [(weights[(kind, s)], d, a.trials, a.successes, "sim-real.toml", None)
+        jobs = [(weights[(kind, s)], d, a.trials, a.successes, "sim-real.toml", False)
                 for kind, runs in kind_runs.items() for s, d in runs]
-        jobs += [(weights[("transfer", s)], base / f"frozen_{name}" / f"seed_{s}", FROZEN_TRIALS, 0, sim, frozen)
+        jobs += [(weights[("transfer", s)], base / f"frozen_{name}" / f"seed_{s}", FROZEN_TRIALS, 0, sim, True)
                  for name, sim in (("real", "sim-real.toml"), ("nominal", "sim.toml")) for s in seeds]
         with ThreadPoolExecutor(a.workers) as pool:
             for res in pool.map(lambda j: run_one(*j), jobs):
@@ -166,7 +196,8 @@ def main() -> int:
                           for r in v["runs"]] for k, v in summarise(frozen_runs, a.successes, FROZEN_TRIALS).items()},
            "robot": "config/sim-real.toml", "wall_s_this_run": round(time.perf_counter() - t0, 1),
            "date": dt.date.today().isoformat(), "command": "python bench/e5.py " + " ".join(sys.argv[1:])}
-    (HERE / "results" / "E5.json").write_text(json.dumps(res, indent=1) + "\n")
+    res["plot"] = str(plot(kind_runs, HERE / "results" / "E5_stand_ups.png", a.trials).relative_to(HERE.parent))
+    write_atomic(HERE / "results" / "E5.json", (json.dumps(res, indent=1) + "\n").encode())
     for kind, runs in res["frozen"].items():
         print(f"{kind}: stand-ups in {FROZEN_TRIALS} trials without learning, per run: "
               f"{[r['stand_ups'] for r in runs]}")

@@ -36,6 +36,11 @@ class ConfigError(ValueError):
         self.message = message
         super().__init__(f"{self.file}: {key}: {message}")
 
+    def __reduce__(self):
+        # Picklable with its three fields, so that it crosses process boundaries (a training
+        # worker's bad config reaches the parent as itself).
+        return (ConfigError, (self.file, self.key, self.message))
+
 
 def bounded(lo: float | None = None, hi: float | None = None, *, default: Any = dataclasses.MISSING,
             lo_open: bool = False, doc: str = "") -> Any:

@@ -10,6 +10,19 @@ import sys
 from standup.config.loader import ConfigError
 
 
+def _count(lo: int):
+    """An argparse type: a whole number >= lo."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if n < lo:
+            raise argparse.ArgumentTypeError(f"expected a number >= {lo}, got {n}")
+        return n
+    return parse
+
+
 def _demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the simulated robot, the daemon and the bundled weights: stand-up trials "
                                     "with on-line learning",
@@ -18,18 +31,20 @@ def _demo(sub: argparse._SubParsersAction) -> None:
                                    "learning, the daemon's reset in between), one line per trial, a table at the "
                                    "end, a Rerun recording. Ctrl-C stops it cleanly.")
     p.add_argument("--out", default="runs/demo", help="directory for the recording and the session (default: %(default)s)")
-    p.add_argument("--trials", type=int, default=10, help="trials at most (default: %(default)s)")
-    p.add_argument("--successes", type=int, default=3,
+    p.add_argument("--trials", type=_count(1), default=10, help="trials at most (default: %(default)s)")
+    p.add_argument("--successes", type=_count(0), default=3,
                    help="end at this stand-up; 0: run all the trials (default: %(default)s)")
     p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: as fast as the machine goes; realtime: the robot's 1 kHz (default: %(default)s)")
     p.add_argument("--weights", help="weights to start from (default: the bundled config/demo-weights.npz)")
-    p.add_argument("--schedule", choices=("demo", "thesis"), default="demo",
+    p.add_argument("--schedule", choices=("demo", "thesis", "none"), default="demo",
                    help="exploration noise: demo = sigma 0.05 throughout; thesis = daemon.toml's [learning] "
-                        "(sec. 3.4: sigma 0.3 -> 0.05 over 150 trials) (default: %(default)s)")
+                        "(sec. 3.4: sigma 0.3 -> 0.05 over 150 trials); none = sigma 0 (default: %(default)s)")
+    p.add_argument("--frozen", action="store_true",
+                   help="learn nothing: an evaluation of the weights ([learning] learn = false)")
     p.add_argument("--resume", action="store_true",
                    help="continue the newest session under --out from its last checkpoint")
-    p.add_argument("--max-turnovers", type=int, default=1000,
+    p.add_argument("--max-turnovers", type=_count(0), default=1000,
                    help="times the demo turns a robot lying on its back over by hand (default: %(default)s)")
     p.add_argument("--config", help="daemon.toml (default: the bundled one)")
     p.add_argument("--sim-config", help="sim.toml of the simulated robot, e.g. config/sim-real.toml "

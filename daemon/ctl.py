@@ -257,7 +257,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--learning", action="store_true", help="a learning session on the loaded learner")
     s.add_argument("--resume", metavar="DIR", help='resume a learning session: its directory, or "latest"')
     s.add_argument("--trials", type=int, help="learning: trials in this session (default: [learning] trials)")
-    s.add_argument("--sequence", help='sub-goals "hip,knee;hip,knee;..." in deg (default: the demo\'s)')
+    s.add_argument("--sequence", help='sub-goals "hip,knee;hip,knee;..." in deg (default: props on the head, crouches, upright)')
     s.add_argument("--reach-deg", type=float, help="a sub-goal is reached within this distance (deg)")
     s.add_argument("--time-limit", type=float, help="s per sub-goal")
     s.add_argument("--final-time", type=float, help="s to hold the last sub-goal before the trial ends")

@@ -1,4 +1,4 @@
-"""`standup demo`: the whole system on its embedded default, in one process.
+"""`standup demo`: the whole system on the bundled defaults, in one process.
 
 The simulated robot answers on a private in-process bus (as in `standup run`); the daemon
 drives it with the learned controller on the weights bundled in the package (config/
@@ -50,8 +50,11 @@ def configure(args) -> tuple[Any, Any, Any]:
     c = prep.cfg
     weights = Path(args.weights).resolve() if args.weights else default_path(DEMO_WEIGHTS)
     learning = c.learning
-    if args.schedule == "demo":
-        learning = dataclasses.replace(learning, sigma1=DEMO_SIGMA, sigma2=DEMO_SIGMA, m1=0, m2=1)
+    if args.schedule != "thesis":
+        sigma = DEMO_SIGMA if args.schedule == "demo" else 0.0
+        learning = dataclasses.replace(learning, sigma1=sigma, sigma2=sigma, m1=0, m2=1)
+    if args.frozen:
+        learning = dataclasses.replace(learning, learn=False)
     cfg = dataclasses.replace(
         c,
         zenoh=dataclasses.replace(c.zenoh, enabled=False),
@@ -105,8 +108,7 @@ class DemoSession:
         self.nodes = nodes
         self.max_turnovers = max_turnovers
         self.directory = prepared.directory
-        self.session = self._session(prepared)
-        self.rows: list[dict[str, Any]] = []
+        self.session = self._session(prepared)    # the newest session begun (or about to be, at first)
         self.started = False
         self.turnovers = 0
         self._resuming = False
@@ -118,18 +120,21 @@ class DemoSession:
         return LearningSession(prepared, self.services.learner, self.cfg.learning,
                                recording=tel.path if tel is not None else None)
 
-    def _start(self) -> None:
+    def _start(self, session) -> None:
+        """Begin `session` and hand it to the runner (control thread); RequestError if the
+        daemon cannot take it (not ARMED)."""
         runner = self.services.runner
         spine = runner.spine
         last = spine.last
-        self.session.begin(spine.controller, spine.k, last.readings.t if last is not None else 0.0)
-        runner.start(self.session)
+        session.begin(spine.controller, spine.k, last.readings.t if last is not None else 0.0)
+        runner.start(session)
+        self.session = session
 
     def on_tick(self, snap) -> None:
         runner = self.services.runner
         if not self.started:
             if snap.state is State.ARMED:
-                self._start()
+                self._start(self.session)
                 self.started = True
                 self.say(f"session {self.directory}: up to {self.session.max_trials} trials, "
                          f"ending at stand-up {self.session.successes_needed or '-'}")
@@ -139,7 +144,7 @@ class DemoSession:
         if runner.session is not None or self._resuming:
             return
         end = self.session.end or {}
-        if (end.get("outcome") == "reset failed" and "on its back" in end.get("reason", "")
+        if (end.get("outcome") == "reset failed" and self.session.reset.on_back
                 and self.turnovers < self.max_turnovers and runner.spine.sm.state is State.ARMED):
             self._resuming = True
             threading.Thread(target=self._turn_over, name="demo-turn-over", daemon=True).start()
@@ -147,30 +152,38 @@ class DemoSession:
             self.stop.set()
 
     def _turn_over(self) -> None:
+        """Off the control thread: the rig puts the robot back, the session is resumed from its
+        checkpoint and started on the control thread. Any failure ends the demo, saying why."""
         from standup.daemon.session import prepare_session
-        old = self.session
-        if old.writer is not None:
-            old.writer.join(timeout=30.0)          # the final checkpoint is on disk
-        self.nodes.reset()                         # the person: robot back lying on its front
-        self.turnovers += 1
-        self.say(f"  (the robot lay on its back: turned over by hand, {self.turnovers}; resuming)")
         try:
-            self.session = self._session(prepare_session(self.services.learner, self.cfg.learning,
-                                                         resume=str(self.directory)))
-        except (ValueError, OSError) as e:
-            print(f"standup demo: cannot resume: {e}", file=sys.stderr, flush=True)
-            self.stop.set()
+            old = self.session
+            if old.writer is not None and not old.writer.join(timeout=60.0):
+                raise RuntimeError("the session's files are still being written")
+            self.nodes.reset()                     # the person: robot back lying on its front
+            self.turnovers += 1
+            self.say(f"  (the robot lay on its back: turned over by hand, {self.turnovers}; resuming)")
+            session = self._session(prepare_session(self.services.learner, self.cfg.learning,
+                                                    resume=str(self.directory)))
+        except Exception as e:                     # any failure: said, and the demo ends
+            self._give_up(e)
             return
 
         def start() -> None:
-            self._start()
-            self._resuming = False
+            try:
+                self._start(session)
+            except Exception as e:                 # e.g. a fault came in between
+                self._give_up(e)
+            finally:
+                self._resuming = False
         self.services.runner.spine.submit(start)
+
+    def _give_up(self, e: Exception) -> None:
+        print(f"standup demo: cannot resume the session: {e}", file=sys.stderr, flush=True)
+        self.stop.set()
 
     def trial(self, row: dict[str, Any]) -> None:
         if "trial" not in row:                     # the end of a session, not a trial
             return
-        self.rows.append(row)
         self.say(f"trial {row['trial']:>3}: {row['outcome']:<10} {row['subgoals']:>2} sub-goals  "
                  f"{row['duration']:5.1f} s  stand-ups {row['successes']}  "
                  f"(wall {time.monotonic() - self.t_wall:5.0f} s)")
@@ -193,6 +206,7 @@ def main(args) -> int:
     from standup.daemon.remote import Services
     from standup.daemon.session import prepare_session
     from standup.drivers.bus import open_bus
+    from standup.learning.weights import write_atomic
     from standup.sim_bus.nodes import SimNodes
     from standup.sim_bus.robot import SimRobot
 
@@ -224,7 +238,7 @@ def main(args) -> int:
         services.close()
         nodes.port.close()
         printer.close()
-    # The session's own record (written and flushed by services.close), a trial cut short included.
+    # The session's own record (services.close waits for its writer), a trial cut short included.
     log_file = prepared.directory / "trials.jsonl"
     rows = [json.loads(line) for line in log_file.read_text().splitlines()] if log_file.exists() else []
     print()
@@ -241,7 +255,8 @@ def main(args) -> int:
                "turnovers": turnovers, "end": end, "wall_s": round(wall, 1),
                "weights": prep.cfg.learning.weights, "sim_config": str(sim_path),
                "timing": prep.cfg.loop.timing}
-    (Path(args.out) / "demo.json").write_text(json.dumps(summary, indent=1) + "\n")
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    write_atomic(Path(args.out) / "demo.json", (json.dumps(summary, indent=1) + "\n").encode())
     if rec is not None:
         print(f"recording: {rec}\nview it with: standup view {rec}")
     return code

@@ -624,10 +624,12 @@ class Services:
         """After the loop has stopped: end a learning session (final checkpoint, summary; waits
         for its writer), then the remote and telemetry."""
         if self.runner is not None:
-            running = self.runner.session
             self.runner.shutdown()
-            if (isinstance(running, LearningSession) and running.writer is not None
-                    and not running.writer.join(timeout=60.0)):
+            # The newest session, ended now or by itself earlier: its files are on disk before
+            # the process goes (the writer is a daemon thread).
+            last = self.runner.last
+            if (isinstance(last, LearningSession) and last.writer is not None
+                    and not last.writer.join(timeout=60.0)):
                 log.error("learning session: files still being written at exit")
         if self.remote is not None:
             self.remote.close()

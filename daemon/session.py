@@ -135,11 +135,13 @@ class ResetController(Controller):
         self.goal = (est.hip, est.knee)          # from where the joints are: no jump
         self.lay_downs = 0
         self.failed = None
+        self.on_back = False           # failed because the robot lies on its back (a person must turn it)
         self._plan(est, t)
 
     def _plan(self, est: StateEstimate, t: float) -> None:
         theta_m = self.theta_m(est)
         if theta_m < ON_BACK_THETA_M_DEG * D:
+            self.on_back = True
             self._fail(f"the robot lies on its back (theta_m {math.degrees(theta_m):.0f} deg); "
                        "the daemon cannot turn it over")
             return

@@ -19,10 +19,10 @@ import io
 import json
 import multiprocessing as mp
 import queue
+import signal
 import sys
 import time
 import zipfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,9 +207,25 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
             "wall_s_this_run": round(wall, 1), "sim_over_wall_this_run": round(sim_time / wall, 1) if wall > 0 else None}
 
 
-def _worker(args: tuple[SeedJob, Any]) -> dict[str, Any]:
-    job, q = args
-    return run_seed(job, q)
+def _worker(job: SeedJob, q: Any) -> None:
+    """One seed in its own process: progress and then ("done", seed, summary) or ("failed",
+    seed, error) on `q`."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C and SIGTERM are the parent's to handle
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        q.put(("done", job.seed, run_seed(job, _Progress(q))))
+    except Exception as e:
+        q.put(("failed", job.seed, e))
+
+
+class _Progress:
+    """run_seed's progress sink: (seed, trials, successes) onto the parent's queue."""
+
+    def __init__(self, q: Any) -> None:
+        self.q = q
+
+    def put(self, item: tuple[int, int, int]) -> None:
+        self.q.put(("progress", *item))
 
 
 def plot_learning_curves(out: Path, records: dict[int, list[dict[str, Any]]], needed: int) -> Path:
@@ -241,7 +257,13 @@ def plot_learning_curves(out: Path, records: dict[int, list[dict[str, Any]]], ne
     return path
 
 
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+
 def main(args) -> int:
+    # SIGTERM stops training as Ctrl-C does: no new seed starts, each resumes from its checkpoint.
+    signal.signal(signal.SIGTERM, _interrupt)
     cfg, path = load_train_config(args.config)
     if args.trials:
         cfg = dataclasses.replace(cfg, trials=args.trials)
@@ -264,33 +286,53 @@ def train_seeds(cfg: TrainConfig, path: Path, out: Path, seeds: list[int], worke
     if init is not None:             # refuse a bad file before any work starts
         (weights.read_weights if cfg.agent_kind == "hierarchical" else read_plain)(init)
     jobs = [SeedJob(s, out, cfg, path, init) for s in seeds]
+    _robot_files(jobs[0])            # a bad robot.toml stops here, naming file and key
     (out).mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps({"config_file": str(path), "seeds": seeds,
                                                  "config": dataclasses.asdict(cfg)}, indent=1, default=str))
-    # One process per seed at most `workers` at a time (ProcessPoolExecutor: multiprocessing's
-    # Pool with one worker stalled after its first task here, its handler thread spinning).
+    # One process per seed, at most `workers` at a time, each reporting on one queue; on Ctrl-C,
+    # SIGTERM or a failed seed no new seed starts and the running ones stop (each resumes from
+    # its last checkpoint next time).
     ctx = mp.get_context("fork")
-    manager = ctx.Manager()
-    q = manager.Queue()
+    q = ctx.Queue()
     state = {s: (0, 0) for s in seeds}
+    pending = list(jobs)
+    running: dict[int, Any] = {}
+    results: dict[int, dict[str, Any]] = {}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = [pool.submit(_worker, (j, q)) for j in jobs]
-        tty = sys.stdout.isatty()
-        last = 0.0
-        while not all(f.done() for f in futures) or not q.empty():
+    tty = sys.stdout.isatty()
+    last = 0.0
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, workers):
+                job = pending.pop(0)
+                proc = running[job.seed] = ctx.Process(target=_worker, args=(job, q), name=f"seed-{job.seed}")
+                proc.start()
             try:
-                seed, trials, succ = q.get(timeout=0.5)
-                state[seed] = (trials, succ)
+                kind, seed, *rest = q.get(timeout=0.5)
             except queue.Empty:
-                pass
+                kind = None
+            if kind == "progress":
+                state[seed] = tuple(rest)
+            elif kind == "done":
+                results[seed] = rest[0]
+                running.pop(seed).join()
+            elif kind == "failed":
+                raise rest[0]
+            for seed, proc in list(running.items()):
+                if not proc.is_alive() and seed not in results and q.empty():
+                    raise RuntimeError(f"seed {seed}: its process ended with exit code {proc.exitcode}")
             now = time.perf_counter()
             if now - last > (0.5 if tty else 30.0):
                 last = now
                 line = " ".join(f"s{s}:{t}/{cfg.trials}({n}✓)" for s, (t, n) in state.items())
                 print(("\r" if tty else "") + f"[{now - t0:6.0f} s] {line}", end="" if tty else "\n", flush=True)
-        summaries = [f.result() for f in futures]
-    manager.shutdown()
+    finally:
+        for proc in running.values():
+            proc.terminate()
+        for proc in running.values():
+            proc.join(timeout=10.0)
+    summaries = [results[s] for s in seeds]
     if sys.stdout.isatty():
         print()
     records = {s: [json.loads(l) for l in (out / f"seed_{s}" / "trials.jsonl").read_text().splitlines()] for s in seeds}
@@ -299,5 +341,5 @@ def train_seeds(cfg: TrainConfig, path: Path, out: Path, seeds: list[int], worke
     summary = {"seeds": summaries, "runs_reaching_target": len(done), "runs": len(summaries),
                "mean_trials_to_target": float(np.mean([s["trial_of_last_needed_success"] for s in done])) if done else None,
                "wall_s": round(time.perf_counter() - t0, 1), "plot": str(plot)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1).encode())
     return summary

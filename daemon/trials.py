@@ -109,6 +109,7 @@ class SessionRunner:
     def __init__(self, spine: Spine) -> None:
         self.spine = spine
         self.session: Session | None = None
+        self.last: Session | None = None          # the newest session started, running or ended
         self._previous: Controller | None = None
         self.trials = 0
         self.listeners: list[Callable[[dict[str, Any]], None]] = []
@@ -120,7 +121,7 @@ class SessionRunner:
         previous = self.spine.controller
         self.spine.switch(session.controller)
         self.spine._go(session.phase, f"start {session.name}")
-        self._previous, self.session = previous, session
+        self._previous, self.session, self.last = previous, session, session
         return self.spine.sm.state.value
 
     def stop(self) -> dict[str, Any]:

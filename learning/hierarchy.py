@@ -36,10 +36,11 @@ own discretisation of X. Why it exists: our robot's stand-up passes the grid's p
 deg, not within 10 (bench/RESULTS.md, E1), so with the ball the lower level must learn to
 thread a 10-deg ball in three dimensions during a throw, which it does not within 1000 trials.
 
-`frozen = True` runs the agent as it is, to evaluate it: the same choices (Boltzmann at the
-same beta) and feedback, but no exploration noise and nothing learned or counted: no critic,
-actor, Q, trace, velocity-memory or M(T) update, no INGnet allocation (only `trials` and
-`successes` count). It is a run-time mode, not part of the agent's state.
+`frozen = True` runs the agent as it is, to evaluate it: nothing is learned or counted into
+what it has learned (no critic, actor, Q, trace, velocity-memory or M(T) update, no INGnet
+allocation, no new module kept); it chooses and explores as it would (Boltzmann at the same
+beta, the lower level's noise as its schedule says: sigma 0 for the bare controller). Its
+`trials`, `successes` and random state go on. A run-time mode, not part of the agent's state.
 
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
@@ -241,7 +242,7 @@ class HierarchicalAgent:
             f = self.current.ac.actor.output(x)
             self._last = None
             return self._command(f)
-        sigma_s = 0.0 if self.frozen else self.params.noise.sigma_s(self.trials, final)
+        sigma_s = self.params.noise.sigma_s(self.trials, final)
         a = self.current.ac.act(x, self.rng, sigma_s)
         self.last_value = a.value
         self._last = (x, a)

@@ -155,10 +155,14 @@ class SimNodes:
         hw_fault = self.faults.take("motor_driver", FaultKind.DRIVER_FAULT)
         self._faults = (DriverFault.WATCHDOG if self._watchdog else DriverFault.NONE) | \
                        (DriverFault.HARDWARE if hw_fault else DriverFault.NONE)
-        tau = (0.0, 0.0) if self._faults or not self._enabled else self._tau
+        # The command (torque and enable) goes through the latency line; a fault cuts the
+        # output at once, as a driver's own protection does.
+        tau, enabled = self._tau, self._enabled
         if self._taus.maxlen > 1:
-            self._taus.append(tau)
-            tau = self._taus[0]
+            self._taus.append((tau, enabled))
+            tau, enabled = self._taus[0]
+        if self._faults or not enabled:
+            tau = (0.0, 0.0)
         lim = self.torque_limit
         self._applied = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])))
         if not self._paused:

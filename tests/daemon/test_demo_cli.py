@@ -5,10 +5,12 @@ directory written; SIGINT stops it cleanly; bad inputs stop it before anything r
 from __future__ import annotations
 
 import json
+import queue
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,7 +23,7 @@ from standup.learning.weights import read_weights
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 
 
-def run(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+def run(*args: str, cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([*STANDUP, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -65,25 +67,30 @@ def test_demo_runs_learning_trials_with_the_bundled_weights(tmp_path):
     assert f"standup view {rrd}" in out
 
 
+@pytest.mark.timeout(600)
 def test_ctrl_c_stops_the_demo_cleanly_with_the_trials_so_far(tmp_path):
     proc = subprocess.Popen([*STANDUP, "demo", "--trials", "50", "--successes", "0", "--out", str(tmp_path / "d")],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
-    t_end = time.monotonic() + 240
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout], daemon=True).start()
+    seen = []
     try:
-        for line in proc.stdout:
-            lines.append(line)
-            if line.startswith("trial   1:"):
-                break
-            assert time.monotonic() < t_end, "".join(lines)
+        while not seen or not seen[-1].startswith("trial   1:"):
+            seen.append(lines.get(timeout=240))           # the first trial's line, or the test fails
         time.sleep(1.0)                                  # into the next reset or trial
         proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=60)
+        proc.wait(timeout=60)
+        err = proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
+    time.sleep(0.5)
+    rest = []
+    while not lines.empty():
+        rest.append(lines.get())
+    lines_out = seen + rest
     assert proc.returncode == 0, err
-    out = "".join(lines) + rest
+    out = "".join(lines_out)
     assert "session shutdown: signal SIGINT" in out
     [session] = list((tmp_path / "d" / "sessions").iterdir())
     summary = json.loads((session / "summary.json").read_text())
@@ -91,6 +98,23 @@ def test_ctrl_c_stops_the_demo_cleanly_with_the_trials_so_far(tmp_path):
     assert 1 <= len(rows) < 50 and summary["trials"] == len(rows)
     header, _ = read_weights(sorted(session.glob("checkpoint-*.npz"))[-1])
     assert header["agent"]["trials"] == len(rows)           # the final checkpoint holds every trial
+
+
+def test_a_robot_on_its_back_is_turned_over_and_the_session_resumed(tmp_path):
+    # These weights (an E2b run's final ones), frozen and without noise, throw the robot over
+    # its foot onto its back in their first trial on this robot.
+    weights = Path(__file__).parents[2] / "bench" / "runs" / "E2b" / "seed_3" / "checkpoint.npz"
+    p = run("demo", "--frozen", "--schedule", "none", "--weights", str(weights), "--trials", "3",
+            "--successes", "0", "--out", str(tmp_path / "d"), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    demo = json.loads((tmp_path / "d" / "demo.json").read_text())
+    assert demo["turnovers"] >= 1 and demo["trials"] == 3 and demo["end"]["outcome"] == "trials done"
+    assert p.stdout.count("(the robot lay on its back: turned over by hand") == demo["turnovers"]
+    [session] = list((tmp_path / "d" / "sessions").iterdir())
+    runs = json.loads((session / "session.json").read_text())["runs"]
+    assert len(runs) == demo["turnovers"] + 1                # each turn-over resumes: a new run
+    rows = [json.loads(line) for line in (session / "trials.jsonl").read_text().splitlines()]
+    assert [r["trial"] for r in rows] == [1, 2, 3]           # nothing lost, nothing twice
 
 
 def test_bad_inputs_stop_the_demo_before_it_runs(tmp_path):
@@ -106,6 +130,8 @@ def test_bad_inputs_stop_the_demo_before_it_runs(tmp_path):
     assert p.returncode == 2 and "learning.weights" in p.stderr and str(bad) in p.stderr
     for d in ("a", "b"):
         assert not (tmp_path / d).exists()                 # nothing written
+    p = run("demo", "--trials", "0", "--out", str(tmp_path / "c"), cwd=tmp_path, timeout=60)
+    assert p.returncode == 2 and "--trials" in p.stderr and ">= 1" in p.stderr
 
 
 @pytest.mark.parametrize("sub", ["demo", "view"])

@@ -18,27 +18,16 @@ from standup.learning.weights import read_weights
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 
 
-def daemon_toml(tmp_path: Path, learn: bool) -> Path:
-    text = default_path("daemon.toml").read_text()
-    text = text.replace('robot = "robot.toml"', f'robot = "{default_path("robot.toml")}"')
-    text = text.replace('config = "zenoh.json5"', f'config = "{default_path("zenoh.json5")}"')
-    if not learn:
-        text = text.replace("learn = true ", "learn = false")
-    path = tmp_path / "daemon.toml"
-    path.write_text(text)
-    return path
-
-
 def session_of(out: Path) -> tuple[Path, list[dict]]:
     [session] = list((out / "sessions").iterdir())
     return session, [json.loads(line) for line in (session / "trials.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.timeout(900)
 def test_the_transferred_controller_stands_the_nominal_robot_up_without_learning(tmp_path):
     out = tmp_path / "frozen"
-    p = subprocess.run([*STANDUP, "demo", "--config", str(daemon_toml(tmp_path, learn=False)),
-                        "--schedule", "thesis", "--trials", "8", "--successes", "1", "--out", str(out)],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    p = subprocess.run([*STANDUP, "demo", "--frozen", "--schedule", "none", "--trials", "8", "--successes", "1",
+                        "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     session, rows = session_of(out)
     assert rows[-1]["outcome"] == "stood", p.stdout           # ended at its first stand-up
@@ -51,6 +40,7 @@ def test_the_transferred_controller_stands_the_nominal_robot_up_without_learning
         np.testing.assert_array_equal(final[k], source[k], err_msg=k)
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("timing", ["lockstep", "realtime"])
 def test_a_learning_session_runs_on_the_real_robot(tmp_path, timing):
     out = tmp_path / timing
@@ -63,10 +53,11 @@ def test_a_learning_session_runs_on_the_real_robot(tmp_path, timing):
     assert demo["sim_config"].endswith("sim-real.toml") and demo["timing"] == timing
     session, rows = session_of(out)
     assert len(rows) == 1 and rows[0]["outcome"] in ("stood", "fell", "jumped", "time limit")
-    # the session learned: its checkpoint differs from the weights it started from
+    # the session learned: the networks' weights moved from the ones it started from
     _, source = read_weights(default_path("demo-weights.npz"))
     _, after = read_weights(sorted(session.glob("checkpoint-*.npz"))[-1])
-    assert any(k not in source or not np.array_equal(after[k], source[k]) for k in after)
+    nets = [k for k in after if k.endswith("_weights")]
+    assert nets and any(k not in source or not np.array_equal(after[k], source[k]) for k in nets)
     if timing == "realtime":
         wall = rows[0]["wall_s"]
         assert wall >= 0.9 * rows[0]["duration"]              # the robot's own clock, not faster

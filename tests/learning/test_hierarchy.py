@@ -197,20 +197,23 @@ def test_with_learning_params_changes_rates_and_noise_schedule_keeping_what_was_
         with_learning_params(agent, noise=noise)
 
 
-def test_a_frozen_agent_learns_nothing_and_explores_not_at_all():
-    from standup.learning.hierarchy import agent_state
+def test_a_frozen_agent_learns_nothing():
+    import dataclasses
+
+    from standup.learning.hierarchy import agent_state, with_learning_params
     from standup.learning.trainer import train
 
     agent, env, _ = _trained(4, seed=2)
     _, before = agent_state(agent)
     agent.frozen = True
-    records = train(agent, env, 3)                       # 3 more trials, frozen
+    records = train(agent, env, 3)                       # 3 more trials, frozen, with noise
     _, after = agent_state(agent)
     assert agent.trials == 7 and len(records) == 3
     assert before.keys() == after.keys()                 # no module made, no unit allocated
     for k in before:
         np.testing.assert_array_equal(before[k], after[k], err_msg=k)
-    # no exploration: the command is the servo plus f(x) of the module's actor, nothing more
+    # with its schedule's noise at 0, the command is the servo plus the actor's f(x), no more
+    with_learning_params(agent, noise=dataclasses.replace(agent.params.noise, sigma0=0.0, sigma1=0.0, sigma2=0.0))
     o = env.reset()
     cmd = agent.start_trial(o)
     f = agent.current.ac.actor.output(agent.lower_state(o))
@@ -236,3 +239,26 @@ def test_reach_ball_is_ten_degrees_and_cell_is_the_goals_grid_cell(reach, achiev
     assert (len(agent.achieved) == 1) is achieved
     with pytest.raises(ValueError, match="reach"):
         HRLParams(reach="sphere")
+
+
+def test_standup_train_stops_at_once_on_sigterm_and_sigint(tmp_path):
+    import signal
+    import time
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        out = tmp_path / sig.name
+        p = subprocess.Popen([sys.executable, "-m", "standup.daemon.cli", "train", "--out", str(out), "--seeds", "4",
+                              "--workers", "1", "--trials", "500"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        t_end = time.monotonic() + 120
+        while not (out / "seed_0" / "trials.jsonl").exists() or not (out / "seed_0" / "trials.jsonl").read_text():
+            assert time.monotonic() < t_end and p.poll() is None, p.communicate()
+            time.sleep(0.1)
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=30)
+        assert p.returncode == 130 and time.monotonic() - t0 < 10.0, err
+        assert "Traceback" not in err
+        left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+        assert left == []                                     # no seed process goes on training
+        assert not (out / "seed_1").exists()                  # and no queued seed started

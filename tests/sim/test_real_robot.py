@@ -96,6 +96,29 @@ def test_command_latency_delays_the_motors_by_whole_ticks():
     # tau_applied at tick k is the command of tick k-1 without latency, of tick k-2 with one.
     assert a0[1:] == [pytest.approx(t, abs=0.006) for t in torques[:-1]]
     assert a1[2:] == [pytest.approx(t, abs=0.006) for t in torques[:-2]]
+    assert a0[0] == a1[0] == a1[1] == (0.0, 0.0)         # nothing commanded yet reaches the motors
+
+
+def test_a_driver_fault_cuts_the_torque_at_once_whatever_the_command_latency():
+    torques = _torques(60)
+    bus = BusConfig(interface="loopback", channel=f"real-{next(_n)}")
+    robot = SimRobot(seed=3)
+    sim = SimNodes(robot, open_bus(bus), NodesConfig(command_latency_ticks=5))
+    cpr = robot.cfg.sensors.encoder.counts_per_rev
+    iface = RobotInterface(open_bus(bus), InterfaceConfig(counts_per_rev=cpr, deadline=0.05), pump=sim.pump)
+    try:
+        for k, tau in enumerate(torques):
+            if k == 30:
+                sim.faults.inject("motor_driver", "driver_fault", count=10)
+            iface.tick()
+            if k == 30:
+                assert robot.physics.tau_applied == (0.0, 0.0)   # the tick the fault came in
+            elif k == 29:
+                assert robot.physics.tau_applied != (0.0, 0.0)
+            iface.send_command(*tau, enable=True)
+    finally:
+        iface.close()
+        sim.port.close()
 
 
 def test_a_bad_latency_stops_start_up_naming_file_and_key(tmp_path):
@@ -105,3 +128,27 @@ def test_a_bad_latency_stops_start_up_naming_file_and_key(tmp_path):
     (tmp_path / "robot-real.toml").write_text(default_path("robot-real.toml").read_text())
     with pytest.raises(ConfigError, match=r"sim\.toml.*nodes\.sensor_latency_ticks"):
         load_sim_config(bad)
+
+
+def test_robot_real_differs_from_robot_toml_only_where_it_says():
+    """robot-real.toml is robot.toml with the listed changes: a change to robot.toml that is
+    not carried over shows here."""
+    import tomllib
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+        return out
+
+    nominal = flat(tomllib.loads(default_path("robot.toml").read_text()))
+    real = flat(tomllib.loads(default_path("robot-real.toml").read_text()))
+    changed = {k for k in nominal.keys() | real.keys() if nominal.get(k) != real.get(k)}
+    assert changed == {
+        "mass_scale.link1", "mass_scale.link2", "mass_scale.link3",
+        "joints.hip.viscous", "joints.hip.coulomb", "joints.knee.viscous", "joints.knee.coulomb",
+        "contact.friction",
+        "sensors.inclinometer.bandwidth_hz", "sensors.inclinometer.pitch_noise_deg",
+        "sensors.inclinometer.pitch_bias_deg", "sensors.inclinometer.rate_noise_deg_s",
+        "sensors.inclinometer.rate_bias_deg_s",
+    }
