@@ -13,7 +13,8 @@ trials, ended at the 5th stand-up (Fig. 3.17).
 - transfer: one run per successful seed of the source reproduction, from its final weights
   (bench/runs/<source>/seed_S/checkpoint.npz, committed, the same as its final.npz;
   `python bench/reproduce.py <source>` makes them).
-- scratch: as many runs from untrained weights of the same agent (seeds 0, 1, ...).
+- scratch: runs from untrained weights of the same agent (seeds 0, 1, ...; as many as transfer
+  runs unless --scratch-runs says otherwise).
 - frozen: each transfer run's weights for 20 trials with the learner frozen and no exploration
   noise (`standup demo --frozen --schedule none`), on the perturbed robot and, as the
   reference, on the nominal one (config/sim.toml): how much of the controller survives the
@@ -163,19 +164,21 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--successes", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--scratch-runs", type=int, help="runs from scratch (default: as many as transfer runs)")
     ap.add_argument("--summary-only", action="store_true")
     a = ap.parse_args()
     seeds = successful_seeds(a.source)
     if not seeds:
         raise SystemExit(f"{a.source}: no successful seed to transfer from")
     base = HERE / "runs" / "E5"
+    n_scratch = len(seeds) if a.scratch_runs is None else a.scratch_runs
     kind_runs = {
         "transfer": [(s, base / "transfer" / f"seed_{s}") for s in seeds],
-        "scratch": [(i, base / "scratch" / f"seed_{i}") for i in range(len(seeds))],
+        "scratch": [(i, base / "scratch" / f"seed_{i}") for i in range(n_scratch)],
     }
     weights = {**{("transfer", s): HERE / "runs" / a.source / f"seed_{s}" / "checkpoint.npz" for s in seeds},
                **{("scratch", i): scratch_weights(a.source, i, base / "scratch" / f"seed_{i}" / "untrained.npz")
-                  for i in range(len(seeds))}}
+                  for i in range(n_scratch)}}
     for (kind, s), w in weights.items():
         read_weights(w)                      # a bad file stops here, before any run
     t0 = time.perf_counter()

@@ -33,9 +33,12 @@ def test_realtime_sends_its_own_sync_at_1khz(link) -> None:
 
 def test_realtime_follows_the_controllers_sync_without_stepping_per_sync(link) -> None:
     ri, nodes = link(NodesConfig(timing="realtime"))
-    t0 = time.perf_counter()
+    for _ in range(100):            # past start-up: the node's clock may have a backlog to catch up
+        ri.tick()
+    steps0, t0 = nodes.stats.steps, time.perf_counter()
     readings = [ri.tick() for _ in range(600)]
     wall = time.perf_counter() - t0
+    steps = nodes.stats.steps - steps0
     assert sum(r.complete for r in readings) >= 590
     # physics ran on the simulator's clock (about 1000 steps/s), not once per SYNC
-    assert abs(nodes.stats.steps - 1000 * wall) < 0.3 * 1000 * wall + 20
+    assert abs(steps - 1000 * wall) < 0.3 * 1000 * wall + 20, (steps, wall)
