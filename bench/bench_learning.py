@@ -1,6 +1,10 @@
 """Learning speed: wall time per trial and simulated/wall time with learning on, one core.
 
-    python bench/bench_learning.py [--trials 200] [--seed 0]
+    python bench/bench_learning.py [--trials 200] [--seed 0] [--baseline-rev REV]
+
+`--baseline-rev` first runs the same measurement on an older revision of the package (checked
+out with `git worktree` into a temporary folder and put first on PYTHONPATH), then on this one,
+and reports the ratio: a same-machine, same-load comparison.
 
 The hierarchical agent of sec. 3.2 on the offline simulated robot (sim_bus.learning_env, the
 daemon's sensor path), the thesis's parameters (config/train.toml). Early trials are cheap (few
@@ -14,7 +18,9 @@ import argparse
 import datetime as dt
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,7 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--block", type=int, default=50)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "learning.json"))
+    ap.add_argument("--baseline-rev", help="git revision to measure first, for a ratio")
     a = ap.parse_args(argv)
+    baseline = None
+    if a.baseline_rev:
+        baseline = run_baseline(a.baseline_rev, a.trials, a.seed, a.block)
     cfg, _ = load_train_config(None)
     agent = HierarchicalAgent(cfg.agent, np.random.default_rng(a.seed))
     env = SimLearningEnv(seed=a.seed, velocity_cutoff_hz=cfg.velocity_cutoff_hz)
@@ -58,9 +68,39 @@ def main(argv: list[str] | None = None) -> int:
            "wall_s_per_1000_trials_extrapolated": round(wall / a.trials * 1000, 0) if wall else None,
            "load_average": os.getloadavg(), "date": dt.date.today().isoformat(),
            "command": "python bench/bench_learning.py " + " ".join(argv if argv is not None else sys.argv[1:])}
+    if baseline is not None:
+        res["baseline"] = baseline
+        res["speed_ratio_vs_baseline"] = round(res["sim_over_wall"] / baseline["sim_over_wall"], 2)
     Path(a.out).write_text(json.dumps(res, indent=1) + "\n")
-    print(json.dumps({k: res[k] for k in ("sim_over_wall", "wall_s_per_1000_trials_extrapolated", "load_average")}))
+    print(json.dumps({k: res[k] for k in ("sim_over_wall", "wall_s_per_1000_trials_extrapolated", "load_average",
+                                          "speed_ratio_vs_baseline") if k in res}))
     return 0
+
+
+PACKAGES = ("drivers", "sim_bus", "learning", "daemon", "config")
+
+
+def run_baseline(rev: str, trials: int, seed: int, block: int) -> dict:
+    """This benchmark on the package as it was at `rev`; returns that run's results."""
+    repo = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
+        tree, pkg = Path(tmp) / "tree", Path(tmp) / "path" / "standup"
+        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
+        try:
+            pkg.mkdir(parents=True)
+            for name in PACKAGES:
+                (pkg / name).symlink_to(tree / name)
+            out = Path(tmp) / "baseline.json"
+            env = dict(os.environ, PYTHONPATH=str(pkg.parent))
+            print(f"baseline: {rev}", flush=True)
+            subprocess.run([sys.executable, __file__, "--trials", str(trials), "--seed", str(seed),
+                            "--block", str(block), "--out", str(out)], env=env, cwd=tree, check=True)
+            res = json.loads(out.read_text())
+        finally:
+            subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=True)
+    rev_id = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", rev], capture_output=True,
+                            text=True, check=True).stdout.strip()
+    return {"rev": rev_id, "sim_over_wall": res["sim_over_wall"], "blocks": res["blocks"]}
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import pinocchio as pin
 from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import KNEE_LOCK_B, KNEE_LOCK_K, Observation, ServoCommand
+from standup.learning.episode import Observation, ServoCommand, knee_lock_torque, servo_joint_torque
 from standup.learning.hierarchy import HierarchicalAgent, TrialRecord
 from standup.learning.task import TaskRules, TrialJudge
 
@@ -101,15 +101,12 @@ class LearnedController(Controller):
             else:
                 self.cmd = nxt
         c = self.cmd
-        u = self.u_max
-        a_h = (self.k * (c.hip_goal - est.hip) - self.b * est.hip_rate) / u + c.hip_feedback
-        # eq. 3.18: u_max h(.) with h(x) = (2/pi) arctan((pi/2) x)
-        tau_h = u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_h)
+        tau_h = servo_joint_torque(c.hip_goal, est.hip, est.hip_rate, c.hip_feedback, self.k, self.b, self.u_max)
         if self.agent.params.one_joint:
             # sec. 3.3.2's robot, as learned offline (sim_bus.learning_env): the knee held at 0
-            return tau_h, -KNEE_LOCK_K * est.knee - KNEE_LOCK_B * est.knee_rate
-        a_k = (self.k * (c.knee_goal - est.knee) - self.b * est.knee_rate) / u + c.knee_feedback
-        return tau_h, u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a_k)
+            return tau_h, knee_lock_torque(est.knee, est.knee_rate)
+        return tau_h, servo_joint_torque(c.knee_goal, est.knee, est.knee_rate, c.knee_feedback, self.k, self.b,
+                                         self.u_max)
 
     def telemetry(self) -> dict[str, float]:
         c = self.cmd

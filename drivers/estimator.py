@@ -83,8 +83,8 @@ class StateEstimator:
         self.knee.reset()
         self.pitch_samples = 0
 
-    def update(self, k: int, hip_counts: int | None, knee_counts: int | None,
-               pitch: float | None, pitch_rate: float | None) -> StateEstimate:
+    def feed(self, k: int, hip_counts: int | None, knee_counts: int | None,
+             pitch: float | None, pitch_rate: float | None) -> None:
         """One tick's readings; None for a sensor whose frame did not arrive (or was bad)."""
         if hip_counts is not None:
             self.hip.update(k, hip_counts * self.rad_per_count)
@@ -93,6 +93,15 @@ class StateEstimator:
         if pitch is not None and pitch_rate is not None:
             self.pitch, self.pitch_rate = pitch, pitch_rate
             self.pitch_samples += 1
+
+    def estimate(self, k: int) -> StateEstimate:
+        """The state after the readings fed so far, stamped with tick k."""
         valid = self.hip.samples >= 2 and self.knee.samples >= 2 and self.pitch_samples >= 1
         return StateEstimate(k, self.pitch, self.hip.angle_last, self.knee.angle_last,
                              self.pitch_rate, self.hip.rate, self.knee.rate, valid)
+
+    def update(self, k: int, hip_counts: int | None, knee_counts: int | None,
+               pitch: float | None, pitch_rate: float | None) -> StateEstimate:
+        """`feed` then `estimate`."""
+        self.feed(k, hip_counts, knee_counts, pitch, pitch_rate)
+        return self.estimate(k)

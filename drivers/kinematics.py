@@ -44,6 +44,17 @@ class Kinematics:
         com = pin.centerOfMass(self.model, self.data, np.array([0.0, 0.0, pitch, knee, hip]))
         return math.atan2(com[0] - foot[0], com[2] - foot[2])
 
+    def task_state(self, pitch: float, hip: float, knee: float) -> tuple[float, float, float]:
+        """(theta_m in rad, head height in m, hip height in m) from one kinematics pass."""
+        q = np.array([0.0, 0.0, pitch, knee, hip])
+        com = pin.centerOfMass(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        oMf = self.data.oMf
+        toe, heel = oMf[self._fid["toe"]].translation, oMf[self._fid["heel"]].translation
+        fx, fz = 0.5 * (toe[0] + heel[0]), 0.5 * (toe[2] + heel[2])
+        return (math.atan2(com[0] - fx, com[2] - fz), float(oMf[self._fid["head"]].translation[2] - fz),
+                float(oMf[self._fid["hip_point"]].translation[2] - fz))
+
     def heights(self, pitch: float, hip: float, knee: float) -> tuple[float, float]:
         """(head, hip) heights in m above the foot centre."""
         foot = self._place(pitch, hip, knee)

@@ -27,6 +27,20 @@ KNEE_LOCK_K = 300.0   # N m/rad
 KNEE_LOCK_B = 6.0     # N m s/rad
 
 
+def servo_joint_torque(goal: float, angle: float, rate: float, feedback: float, k: float, b: float,
+                       u_max: float) -> float:
+    """eq. 3.18 for one joint in floats, N m: u_max h((k (goal - angle) - b rate) / u_max + feedback)
+    with h(x) = (2/pi) arctan((pi/2) x) (learning.actor_critic.servo_torque is the same in numpy).
+    Angles in rad, rate in rad/s, feedback (the learned term plus exploration) in units of u_max."""
+    a = (k * (goal - angle) - b * rate) / u_max + feedback
+    return u_max * (2.0 / math.pi) * math.atan(0.5 * math.pi * a)
+
+
+def knee_lock_torque(knee: float, knee_rate: float) -> float:
+    """The one-joint robot's knee held at 0 (sec. 3.3.2), N m."""
+    return -KNEE_LOCK_K * knee - KNEE_LOCK_B * knee_rate
+
+
 @dataclass(slots=True)
 class Observation:
     """t: s since the trial started. x: the lower level's state (theta0, theta1, theta2,

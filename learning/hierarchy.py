@@ -135,6 +135,8 @@ class HierarchicalAgent:
         self.final_cell = self.grid.cell(np.zeros(len(p.grid_lo_deg)))
         # x = (theta0, theta1, theta2, rates) or, one joint, (theta0, theta1, rates)
         self.x_index = [0, 1, 3, 4] if p.one_joint else [0, 1, 2, 3, 4, 5]
+        # the 3-link robot's lower state is the whole x: no copy by fancy indexing
+        self._whole_x = not p.one_joint
         n_angles = len(self.x_index) // 2
         mu = (p.mu_theta_per_deg / D,) * n_angles + (p.mu_thetadot_s_per_deg / D,) * n_angles
         self.net_params = INGnetParams(mu=mu, e_max=p.e_max, a_min=p.a_min)
@@ -156,7 +158,7 @@ class HierarchicalAgent:
         return np.array((obs.theta_m, x[1])) if self.params.one_joint else np.array((obs.theta_m, x[1], x[2]))
 
     def lower_state(self, obs: Observation) -> np.ndarray:
-        return obs.x[self.x_index]
+        return obs.x if self._whole_x else obs.x[self.x_index]
 
     def rates(self, obs: Observation) -> np.ndarray:
         """Pitch and joint rates, the theta_dot of eq. 3.20."""
@@ -271,7 +273,7 @@ class HierarchicalAgent:
         x_prev, a = self._last
         x = self.lower_state(obs)
         posture = self.posture(obs)
-        dist = float(np.linalg.norm(posture - self.current.goal))
+        dist = math.dist(posture.tolist(), self.current.goal.tolist())
         if self._reached(posture, dist):
             rates = self.rates(obs)
             memory = self.current.desired_rates

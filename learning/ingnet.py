@@ -103,6 +103,10 @@ class INGnet:
         self._k0 = np.zeros(capacity)
         self._weights = np.zeros((capacity, n_outputs))
         self._n_units = 0
+        # The last (x, units) evaluated and its log-activations and normalized activations: a
+        # learning step asks for the same x several times (value, traces, output, A.3), and
+        # the basis depends only on x and the units, not on the weights.
+        self._memo: tuple[bytes, int, FloatArray, FloatArray] | None = None
 
     @classmethod
     def from_arrays(
@@ -144,10 +148,17 @@ class INGnet:
         """Writable view (K, n_outputs) of the live weights w_k."""
         return self._weights[: self._n_units]
 
-    def _log_activations(self, x: FloatArray) -> FloatArray:
-        """log a_k(x) of A.2, shape (K,)."""
-        k = self._n_units
-        return 2.0 * (x @ self._s2c[:, :k]) - (x * x) @ self._s2[:, :k] - self._k0[:k]
+    def _basis(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(log a_k(x) of A.2, b_k(x) of A.1), both shape (K,), for K > 0; the arrays are
+        shared with later calls at the same x, so callers must not write to them."""
+        key, k = x.tobytes(), self._n_units
+        memo = self._memo
+        if memo is not None and memo[1] == k and memo[0] == key:
+            return memo[2], memo[3]
+        log_a = 2.0 * (x @ self._s2c[:, :k]) - (x * x) @ self._s2[:, :k] - self._k0[:k]
+        b = self._normalize(log_a)
+        self._memo = (key, k, log_a, b)
+        return log_a, b
 
     def _check_x(self, x: ArrayLike) -> FloatArray:
         xa = np.asarray(x, dtype=np.float64)
@@ -167,21 +178,21 @@ class INGnet:
         xa = self._check_x(x)
         if self._n_units == 0:
             return np.zeros(0)
-        return self._normalize(self._log_activations(xa))
+        return self._basis(xa)[1].copy()
 
     def max_activation(self, x: ArrayLike) -> float:
         """max_k a_k(x) of the unnormalized Gaussians (A.2), the quantity A.3 compares to a_min."""
         xa = self._check_x(x)
         if self._n_units == 0:
             return 0.0
-        return float(np.exp(min(0.0, self._log_activations(xa).max())))
+        return float(np.exp(min(0.0, self._basis(xa)[0].max())))
 
     def output(self, x: ArrayLike) -> FloatArray:
         """y(x) = sum_k w_k b_k(x), shape (n_outputs,); zeros while the network has no unit."""
         xa = self._check_x(x)
         if self._n_units == 0:
             return np.zeros(self.n_outputs)
-        return self._normalize(self._log_activations(xa)) @ self._weights[: self._n_units]
+        return self._basis(xa)[1] @ self._weights[: self._n_units]
 
     def gradient(self, x: ArrayLike) -> FloatArray:
         """dy/dx, shape (n_outputs, n_inputs), in output units per state unit.
@@ -193,7 +204,7 @@ class INGnet:
         k = self._n_units
         if k == 0:
             return np.zeros((self.n_outputs, self.n_inputs))
-        b = self._normalize(self._log_activations(xa))
+        b = self._basis(xa)[1]
         g = -2.0 * (self._s2[:, :k] * xa[:, None] - self._s2c[:, :k])
         w = self._weights[:k]
         return ((g * b) @ w).T - np.outer(b @ w, g @ b)
@@ -211,21 +222,21 @@ class INGnet:
         """
         xa = self._check_x(x)
         target = np.asarray(y_hat, dtype=np.float64).reshape(-1)
-        if target.shape != (self.n_outputs,) or not np.all(np.isfinite(target)):
+        if target.shape != (self.n_outputs,) or not np.isfinite(target).all():
             raise ValueError(
                 f"INGnet y_hat: expected {self.n_outputs} finite values, got {np.asarray(y_hat)}"
             )
-        if not np.all(np.isfinite(xa)):
+        if not np.isfinite(xa).all():
             raise ValueError(f"INGnet input x: expected finite values, got {xa}")
         if self._n_units == 0:
             a_max = 0.0
             if error is None:
                 error = float(np.max(np.abs(target)))
         else:
-            log_a = self._log_activations(xa)
+            log_a, b = self._basis(xa)
             a_max = float(np.exp(min(0.0, log_a.max())))
             if error is None:
-                error = float(np.max(np.abs(self._normalize(log_a) @ self.weights - target)))
+                error = float(np.max(np.abs(b @ self.weights - target)))
         if not (error > self.params.e_max and a_max < self.params.a_min):
             return False
         self._append(xa, self._mu, target)

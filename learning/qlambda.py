@@ -77,7 +77,7 @@ class Grid:
     def cell(self, x: ArrayLike) -> int:
         """Index of the grid point nearest to x (clipped into the ranges); ties round up."""
         xa = np.asarray(x, dtype=np.float64)
-        if xa.shape != self.lo.shape or not np.all(np.isfinite(xa)):
+        if xa.shape != self.lo.shape or not np.isfinite(xa).all():
             raise ValueError(f"Grid.cell: expected {self.lo.size} finite values, got {x}")
         idx = np.floor((xa - self.lo) / self.step + 0.5).astype(np.int64)
         idx = np.clip(idx, 0, np.array(self.shape) - 1)

@@ -18,13 +18,12 @@ about 4.6 deg past the limit.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import KNEE_LOCK_B, KNEE_LOCK_K, Command, Observation, TorqueCommand
+from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque, servo_joint_torque
 from standup.learning.task import TaskRules, TrialJudge
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
@@ -65,30 +64,25 @@ class SimLearningEnv:
         for _ in range(500):
             self._tick(0.0, 0.0, 0.0, 0.0, settle=True)
 
-    def _sense(self):
+    def _sense(self) -> None:
         s = self.robot.sample_sensors()
-        est = self.estimator.update(self.k_tick, s.hip_counts, s.knee_counts, s.pitch, s.pitch_rate)
+        self.estimator.feed(self.k_tick, s.hip_counts, s.knee_counts, s.pitch, s.pitch_rate)
         self.k_tick += 1
-        return est
 
-    def _tick(self, gh: float, gk: float, fh: float, fk: float, settle: bool = False):
+    def _tick(self, gh: float, gk: float, fh: float, fk: float, settle: bool = False) -> None:
         est = self.estimator
         hip, knee = est.hip.angle_last, est.knee.angle_last
-        u = self.u_max
-        # eq. 3.18 in plain floats (learning.actor_critic.servo_torque is the same in numpy)
-        a = (self.k * (gh - hip) - self.b * est.hip.rate) / u + fh
-        tau_h = u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a)
-        if self.one_joint or settle:
-            tau_k = -KNEE_LOCK_K * knee - KNEE_LOCK_B * est.knee.rate
-            if settle:
-                tau_h = -KNEE_LOCK_K * hip - KNEE_LOCK_B * est.hip.rate
+        if settle:
+            # both joints held straight, stiffly (the lying one-joint robot)
+            tau_h, tau_k = knee_lock_torque(hip, est.hip.rate), knee_lock_torque(knee, est.knee.rate)
         else:
-            a = (self.k * (gk - knee) - self.b * est.knee.rate) / u + fk
-            tau_k = u * (2.0 / math.pi) * math.atan(0.5 * math.pi * a)
+            tau_h = servo_joint_torque(gh, hip, est.hip.rate, fh, self.k, self.b, self.u_max)
+            tau_k = (knee_lock_torque(knee, est.knee.rate) if self.one_joint else
+                     servo_joint_torque(gk, knee, est.knee.rate, fk, self.k, self.b, self.u_max))
         self.robot.step(tau_h, tau_k)
-        return self._sense()
+        self._sense()
 
-    def _tick_torque(self, c: TorqueCommand):
+    def _tick_torque(self, c: TorqueCommand) -> None:
         est = self.estimator
         hip, knee = est.hip.angle_last, est.knee.angle_last
         tau_h = c.hip
@@ -100,30 +94,25 @@ class SimLearningEnv:
                 push = -stops.stiffness * over - stops.damping * est.hip.rate
                 # pushes back, never pulls the joint out (as the mechanical stops)
                 tau_h += min(push, 0.0) if over > 0.0 else max(push, 0.0)
-        if self.one_joint:
-            tau_k = -KNEE_LOCK_K * knee - KNEE_LOCK_B * est.knee.rate
-        else:
-            tau_k = c.knee
+        tau_k = knee_lock_torque(knee, est.knee.rate) if self.one_joint else c.knee
         u = self.u_max
         self.robot.step(max(-u, min(u, tau_h)), max(-u, min(u, tau_k)))
-        return self._sense()
+        self._sense()
 
     def advance(self, command: Command) -> Observation:
         c = command
         outcome = None
         ph = self.robot.physics
-        contacts = [ph.contacts[n] for n in ("toe", "heel", "knee_point", "hip_point", "head")]
         # Contacts are judged every tick; theta_m (a whole-body sum) once per learning step.
         theta_m = ph.theta_m()
         torque = isinstance(c, TorqueCommand)
+        judge = self.judge.update
         for _ in range(self.ticks):
             if torque:
                 self._tick_torque(c)
             else:
                 self._tick(c.hip_goal, c.knee_goal, c.hip_feedback, c.knee_feedback)
-            toe, heel, knee, hip, head = contacts
-            outcome = self.judge.update(ph.t, theta_m, toe.active or heel.active, knee.active,
-                                        hip.active, head.active)
+            outcome = judge(ph.t, theta_m, *ph.touching())
             if outcome is not None:
                 break
         return self._observe(outcome)
@@ -133,5 +122,5 @@ class SimLearningEnv:
         pitch = e.pitch
         hip, knee = e.hip.angle_last, e.knee.angle_last
         x = np.array((pitch, hip, knee, e.pitch_rate, e.hip.rate, e.knee.rate))
-        head, _ = self.kin.heights(pitch, hip, knee)
-        return Observation(self.robot.physics.t - self.t0, x, self.kin.theta_m(pitch, hip, knee), head, outcome)
+        theta_m, head, _ = self.kin.task_state(pitch, hip, knee)
+        return Observation(self.robot.physics.t - self.t0, x, theta_m, head, outcome)

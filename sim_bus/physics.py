@@ -1,10 +1,11 @@
 """Rigid-body physics of the planar robot with penalty ground contact.
 
-Rigid-body dynamics: Pinocchio's articulated-body algorithm on the URDF with a planar floating
-base (a composite joint PX + PZ + RY on link3, so q = v-coordinates: x, z, pitch, knee, hip).
-Contact, joint friction, joint stops and the motor's saturation are generalised forces computed
-in plain Python floats from the planar kinematics (DESIGN.md: tiny numpy operations cost about
-1 us each, so a vectorised version of five contacts is several times slower).
+The model: Pinocchio builds it from the URDF with a planar floating base (a composite joint
+PX + PZ + RY on link3, so q = v-coordinates: x, z, pitch, knee, hip) and holds the masses and
+inertias (`set_params` scales them); kinematics, energy and the tests' references come from it.
+The step itself (contact, joint friction, joint stops, the dynamics of that model and the
+integration) is `sim_bus.planar.step`, compiled, since a step in Python floats around
+Pinocchio's `aba` cost about 17 us, half of it in list-to-array conversions.
 
 Contact model (stated in config/robot.toml, [contact]): at each contact point below the ground
 z = 0, a normal spring-damper that never pulls, f_n = max(0, -k z - d zdot), and a tangential
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from standup.sim_bus import planar
 from standup.sim_bus.config import LINKS, RobotConfig
 
 _BODY_INDEX = {name: i for i, name in enumerate(LINKS)}  # 0 link3, 1 link2, 2 link1
@@ -47,14 +49,42 @@ class PhysicalParams:
     torque_limit: float
 
 
-@dataclass(slots=True)
 class ContactState:
-    """Per contact point: in contact now, the tangential anchor, and the last force (N, world)."""
+    """Per contact point: in contact now, the tangential anchor (m, world x), and the last
+    force (N, world); a view of the point's row in the compiled step's contact array."""
 
-    active: bool = False
-    anchor: float = 0.0
-    fx: float = 0.0
-    fz: float = 0.0
+    __slots__ = ("_row",)
+
+    def __init__(self, row: np.ndarray) -> None:
+        self._row = row
+
+    @property
+    def active(self) -> bool:
+        return bool(self._row[0] != 0.0)
+
+    @active.setter
+    def active(self, value: bool) -> None:
+        self._row[0] = 1.0 if value else 0.0
+
+    @property
+    def anchor(self) -> float:
+        return float(self._row[1])
+
+    @anchor.setter
+    def anchor(self, value: float) -> None:
+        self._row[1] = value
+
+    @property
+    def fx(self) -> float:
+        return float(self._row[2])
+
+    @property
+    def fz(self) -> float:
+        return float(self._row[3])
+
+    def release(self) -> None:
+        """Out of contact: no force, the anchor forgotten at the next touch-down."""
+        self._row[0] = self._row[2] = self._row[3] = 0.0
 
 
 @dataclass
@@ -93,12 +123,18 @@ class Physics:
         # (body index, local x, local z) per contact point, in the link's own frame.
         self._contact_geom = [(_BODY_INDEX[cfg.model.frames[n][0]],) + cfg.model.frames[n][1:]
                               for n in self.contact_names]
-        self.contacts = {n: ContactState() for n in self.contact_names}
+        self._geometry = np.array(self._contact_geom, dtype=np.float64)
+        self._contact_rows = np.zeros((len(self.contact_names), 4))
+        self.contacts = {n: ContactState(self._contact_rows[i]) for i, n in enumerate(self.contact_names)}
+        self._touch_index = [self.contact_names.index(n) for n in ("toe", "heel", "knee_point", "hip_point", "head")]
+        # State q then v, and the compiled step's body and parameter arrays (set_params fills).
+        self._state = np.zeros(10)
+        self._bodies = np.zeros((3, 6))
+        self._params = np.zeros(len(planar.PARAM_NAMES))
         toe, heel = cfg.model.frames["toe"], cfg.model.frames["heel"]
         if toe[0] != "link3" or heel[0] != "link3":
             raise ValueError(f"{cfg.model.path}: toe and heel must be frames of link3")
         self._foot_centre = (0.5 * (toe[1] + heel[1]), 0.5 * (toe[2] + heel[2]))
-        self._contact_loop = [(b, lx, lz, self.contacts[n]) for (b, lx, lz), n in zip(self._contact_geom, self.contact_names)]
         self.params = PhysicalParams(
             masses={n: m * getattr(cfg.mass_scale, n) for n, m in self._mass0.items()},
             viscous={"hip": cfg.joints.hip.viscous, "knee": cfg.joints.knee.viscous},
@@ -113,8 +149,6 @@ class Physics:
             torque_limit=cfg.torque_limit,
         )
         self.set_params()
-        self.q = [0.0, 0.0, 0.0, 0.0, 0.0]
-        self.v = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.t = 0.0
         self.tau_applied = (0.0, 0.0)       # hip, knee after saturation (N m)
 
@@ -150,14 +184,43 @@ class Physics:
         self.model.gravity.linear = np.array([0.0, 0.0, -p.gravity])
         self._mass = tuple(p.masses[n] for n in LINKS)
         self._total_mass = sum(self._mass)
+        for i, name in enumerate(LINKS):
+            jid = self._jid[name]
+            inertia = self.model.inertias[jid]
+            joint = self.model.jointPlacements[jid].translation
+            self._bodies[i] = (inertia.mass, inertia.lever[0], inertia.lever[2], inertia.inertia[1, 1],
+                               joint[0], joint[2])
+        stops = self.cfg.joint_stops
+        values = {
+            "normal_stiffness": p.normal_stiffness, "normal_damping": p.normal_damping,
+            "tangential_stiffness": p.tangential_stiffness, "tangential_damping": p.tangential_damping,
+            "friction": p.friction, "contact_enabled": 1.0 if p.contact_enabled else 0.0,
+            "gravity": p.gravity, "viscous_knee": p.viscous["knee"], "viscous_hip": p.viscous["hip"],
+            "coulomb_knee": p.coulomb["knee"], "coulomb_hip": p.coulomb["hip"],
+            "coulomb_velocity": self.cfg.friction_model.coulomb_velocity,
+            "stop_stiffness": stops.stiffness, "stop_damping": stops.damping,
+            "limit_knee": self.limit_knee, "limit_hip": self.limit_hip,
+            "sign_knee": self.sign_knee, "sign_hip": self.sign_hip,
+        }
+        self._params[:] = [values[n] for n in planar.PARAM_NAMES]
 
     # ----------------------------------------------------------------- state
+    @property
+    def q(self) -> list[float]:
+        """[x, z, pitch, knee, hip] (m, rad), a copy."""
+        return self._state[:5].tolist()
+
+    @property
+    def v(self) -> list[float]:
+        """The time derivative of q (m/s, rad/s), a copy."""
+        return self._state[5:].tolist()
+
     def set_state(self, q: list[float], v: list[float] | None = None) -> None:
         """Set q = [x, z, pitch, knee, hip] and v (zero by default); contacts restart unanchored."""
-        self.q = [float(a) for a in q]
-        self.v = [float(a) for a in v] if v is not None else [0.0] * 5
+        self._state[:5] = [float(a) for a in q]
+        self._state[5:] = [float(a) for a in v] if v is not None else 0.0
         for c in self.contacts.values():
-            c.active, c.fx, c.fz = False, 0.0, 0.0
+            c.release()
 
     def _origins(self, q: list[float]) -> tuple[float, ...]:
         """Joint origins and absolute angles (rotation about +y) per body, in LINKS order:
@@ -209,6 +272,14 @@ class Physics:
         fz = z3 - math.sin(phi3) * lx + math.cos(phi3) * lz
         return math.atan2(cx - fx, cz - fz)
 
+    def touching(self) -> tuple[bool, bool, bool, bool]:
+        """Which parts touch the ground now: (foot, knee, hip, head), as the task rules take
+        them (the foot is the toe or the heel)."""
+        active = self._contact_rows[:, 0].tolist()
+        i = self._touch_index
+        return (active[i[0]] != 0.0 or active[i[1]] != 0.0, active[i[2]] != 0.0,
+                active[i[3]] != 0.0, active[i[4]] != 0.0)
+
     def energy(self) -> tuple[float, float]:
         """(kinetic, potential) energy in J, from Pinocchio (a check on the integration)."""
         q = np.array(self.q)
@@ -227,87 +298,6 @@ class Physics:
         tau_hip = min(lim, max(-lim, tau_hip))
         tau_knee = min(lim, max(-lim, tau_knee))
         self.tau_applied = (tau_hip, tau_knee)
-        h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            self._substep(tau_hip, tau_knee, h)
+        planar.step(self._state, self._contact_rows, self._geometry, self._bodies, self._params,
+                    tau_hip, tau_knee, self.dt / self.substeps, self.substeps)
         self.t += self.dt
-
-    def _substep(self, tau_hip: float, tau_knee: float, h: float) -> None:
-        q, v, p = self.q, self.v, self.params
-        x3, z3, phi3, x2, z2, phi2, x1, z1, phi1 = self._origins(q)
-        w3 = v[2]
-        w2 = w3 + self.sign_knee * v[3]
-        w1 = w2 + self.sign_hip * v[4]
-        gx = gz = g3 = gk = gh = 0.0
-        if p.contact_enabled:
-            k, d = p.normal_stiffness, p.normal_damping
-            kt, dtg, mu = p.tangential_stiffness, p.tangential_damping, p.friction
-            sk, sh = self.sign_knee, self.sign_hip
-            for body, lx, lz, c in self._contact_loop:
-                if body == 0:
-                    ox, oz, phi = x3, z3, phi3
-                elif body == 1:
-                    ox, oz, phi = x2, z2, phi2
-                else:
-                    ox, oz, phi = x1, z1, phi1
-                cs, sn = math.cos(phi), math.sin(phi)
-                px = ox + cs * lx + sn * lz
-                pz = oz - sn * lx + cs * lz
-                if pz >= 0.0:
-                    if c.active:
-                        c.active, c.fx, c.fz = False, 0.0, 0.0
-                    continue
-                # Point velocity: base translation plus each rotation omega about +y at its
-                # joint, omega x r = (omega r_z, -omega r_x).
-                vx = v[0] + w3 * (pz - z3)
-                vz = v[1] - w3 * (px - x3)
-                if body >= 1:
-                    vx += (w2 - w3) * (pz - z2)
-                    vz -= (w2 - w3) * (px - x2)
-                if body == 2:
-                    vx += (w1 - w2) * (pz - z1)
-                    vz -= (w1 - w2) * (px - x1)
-                fz = -k * pz - d * vz
-                if fz < 0.0:
-                    fz = 0.0
-                if not c.active:
-                    c.active, c.anchor = True, px
-                fx = -kt * (px - c.anchor) - dtg * vx
-                fmax = mu * fz
-                if fx > fmax:
-                    fx = fmax
-                    c.anchor = px + fmax / kt
-                elif fx < -fmax:
-                    fx = -fmax
-                    c.anchor = px - fmax / kt
-                c.fx, c.fz = fx, fz
-                # Generalised forces J^T f, the same rotations as for the velocity.
-                gx += fx
-                gz += fz
-                g3 += fx * (pz - z3) - fz * (px - x3)
-                if body >= 1:
-                    gk += sk * (fx * (pz - z2) - fz * (px - x2))
-                if body == 2:
-                    gh += sh * (fx * (pz - z1) - fz * (px - x1))
-        gk += tau_knee + self._joint_passive(q[3], v[3], self.limit_knee, "knee")
-        gh += tau_hip + self._joint_passive(q[4], v[4], self.limit_hip, "hip")
-        a = pin.aba(self.model, self.data, np.array(q), np.array(v),
-                    np.array((gx, gz, g3, gk, gh))).tolist()
-        for i in range(5):
-            v[i] += h * a[i]
-            q[i] += h * v[i]
-
-    def _joint_passive(self, angle: float, rate: float, limit: float, joint: str) -> float:
-        """Viscous and (smoothed) Coulomb friction plus the mechanical stop, in N m."""
-        p = self.params
-        tau = -p.viscous[joint] * rate
-        fc = p.coulomb[joint]
-        if fc > 0.0:
-            tau -= fc * math.tanh(rate / self.cfg.friction_model.coulomb_velocity)
-        stops = self.cfg.joint_stops
-        over = angle - limit if angle > limit else (angle + limit if angle < -limit else 0.0)
-        if over != 0.0:
-            push = -stops.stiffness * over - stops.damping * rate
-            # A stop pushes back, never pulls the joint into the limit.
-            tau += min(push, 0.0) if over > 0 else max(push, 0.0)
-        return tau

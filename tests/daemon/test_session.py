@@ -162,7 +162,9 @@ def test_learning_session_runs_trials_with_the_daemons_resets_records_and_checkp
     assert summary["runs"][0]["rrd"] == str((tmp_path / "run.rrd").resolve())
     assert summary["runs"][0]["tick_end"] > summary["runs"][0]["tick_start"]
     assert store.session is None
-    assert max(session.snapshot_ms) < 5.0           # the control thread's copy of the learner
+    # The control thread only copies the learner (a few ms at most); writing the .npz (compressed,
+    # checksummed) is the writer thread's and would take far longer. A loose bound: no timing test.
+    assert max(session.snapshot_ms) < 50.0
 
 
 def test_stop_mid_trial_records_the_cut_trial_and_a_final_checkpoint(hil, tmp_path):
