@@ -45,7 +45,9 @@ def knee_lock_torque(knee: float, knee_rate: float) -> float:
 class Observation:
     """t: s since the trial started. x: the lower level's state (theta0, theta1, theta2,
     rates) in rad and rad/s (sec. 3.2.3). theta_m: centre-of-mass angle, rad (Fig. 3.1).
-    head_height: m above the foot. outcome: set once the task rules decide the trial."""
+    head_height: m above the foot. outcome: set once the task rules decide the trial.
+    An environment gives each observation its own `x`, never written afterwards: agents keep
+    it as the previous state of the next learning update without copying it."""
 
     t: float
     x: np.ndarray

@@ -20,8 +20,11 @@ as the URDF defines them (both axes along -y: see config/robot.urdf for why).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -32,13 +35,15 @@ from standup.sim_bus.config import LINKS, RobotConfig
 _BODY_INDEX = {name: i for i, name in enumerate(LINKS)}  # 0 link3, 1 link2, 2 link1
 
 
-@dataclass
+@dataclass(frozen=True)
 class PhysicalParams:
-    """What may change at run time (robustness tests, the "real" robot of sec. 3.4, sec. 5.5)."""
+    """What may change at run time (robustness tests, the "real" robot of sec. 3.4, sec. 5.5).
+    Read-only: change it with `Physics.set_params`, which also updates the compiled step's
+    copy (a field written here directly would silently not reach the step)."""
 
-    masses: dict[str, float]                 # kg per link
-    viscous: dict[str, float]                # N m s/rad per joint ("hip", "knee")
-    coulomb: dict[str, float]                # N m per joint
+    masses: Mapping[str, float]              # kg per link
+    viscous: Mapping[str, float]             # N m s/rad per joint ("hip", "knee")
+    coulomb: Mapping[str, float]             # N m per joint
     normal_stiffness: float
     normal_damping: float
     tangential_stiffness: float
@@ -126,7 +131,10 @@ class Physics:
         self._geometry = np.array(self._contact_geom, dtype=np.float64)
         self._contact_rows = np.zeros((len(self.contact_names), 4))
         self.contacts = {n: ContactState(self._contact_rows[i]) for i, n in enumerate(self.contact_names)}
-        self._touch_index = [self.contact_names.index(n) for n in ("toe", "heel", "knee_point", "hip_point", "head")]
+        # The task rules' parts; one not among the contact points never touches (index -1 is a
+        # constant 0 appended in touching()).
+        self._touch_index = [self.contact_names.index(n) if n in self.contact_names else -1
+                             for n in ("toe", "heel", "knee_point", "hip_point", "head")]
         # State q then v, and the compiled step's body and parameter arrays (set_params fills).
         self._state = np.zeros(10)
         self._bodies = np.zeros((3, 6))
@@ -136,9 +144,9 @@ class Physics:
             raise ValueError(f"{cfg.model.path}: toe and heel must be frames of link3")
         self._foot_centre = (0.5 * (toe[1] + heel[1]), 0.5 * (toe[2] + heel[2]))
         self.params = PhysicalParams(
-            masses={n: m * getattr(cfg.mass_scale, n) for n, m in self._mass0.items()},
-            viscous={"hip": cfg.joints.hip.viscous, "knee": cfg.joints.knee.viscous},
-            coulomb={"hip": cfg.joints.hip.coulomb, "knee": cfg.joints.knee.coulomb},
+            masses=MappingProxyType({n: m * getattr(cfg.mass_scale, n) for n, m in self._mass0.items()}),
+            viscous=MappingProxyType({"hip": cfg.joints.hip.viscous, "knee": cfg.joints.knee.viscous}),
+            coulomb=MappingProxyType({"hip": cfg.joints.hip.coulomb, "knee": cfg.joints.knee.coulomb}),
             normal_stiffness=cfg.contact.normal_stiffness,
             normal_damping=cfg.contact.normal_damping,
             tangential_stiffness=cfg.contact.tangential_stiffness,
@@ -161,7 +169,7 @@ class Physics:
         for key, value in changes.items():
             if not hasattr(p, key):
                 raise ValueError(f"unknown physical parameter {key!r}")
-            if isinstance(getattr(p, key), dict):
+            if isinstance(getattr(p, key), Mapping):
                 allowed = getattr(p, key).keys()
                 bad = [k for k in value if k not in allowed]  # type: ignore[union-attr]
                 if bad:
@@ -171,11 +179,11 @@ class Physics:
                     raise ValueError(f"{key}: values must be finite and positive, got {value}")
             elif not isinstance(value, bool) and not (math.isfinite(float(value)) and float(value) >= 0):  # type: ignore[arg-type]
                 raise ValueError(f"{key}: expected a finite non-negative value, got {value!r}")
+        new: dict[str, object] = {}
         for key, value in changes.items():
-            if isinstance(getattr(p, key), dict):
-                getattr(p, key).update(value)  # type: ignore[arg-type]
-            else:
-                setattr(p, key, value)
+            old = getattr(p, key)
+            new[key] = MappingProxyType({**old, **value}) if isinstance(old, Mapping) else value  # type: ignore[dict-item]
+        self.params = p = dataclasses.replace(p, **new)
         for name in LINKS:
             ratio = p.masses[name] / self._mass0[name]
             base = self._inertia0[name]
@@ -206,14 +214,14 @@ class Physics:
 
     # ----------------------------------------------------------------- state
     @property
-    def q(self) -> list[float]:
-        """[x, z, pitch, knee, hip] (m, rad), a copy."""
-        return self._state[:5].tolist()
+    def q(self) -> tuple[float, ...]:
+        """(x, z, pitch, knee, hip) in m and rad; read-only (set_state places the robot)."""
+        return tuple(self._state[:5].tolist())
 
     @property
-    def v(self) -> list[float]:
-        """The time derivative of q (m/s, rad/s), a copy."""
-        return self._state[5:].tolist()
+    def v(self) -> tuple[float, ...]:
+        """The time derivative of q (m/s, rad/s); read-only."""
+        return tuple(self._state[5:].tolist())
 
     def set_state(self, q: list[float], v: list[float] | None = None) -> None:
         """Set q = [x, z, pitch, knee, hip] and v (zero by default); contacts restart unanchored."""
@@ -276,6 +284,7 @@ class Physics:
         """Which parts touch the ground now: (foot, knee, hip, head), as the task rules take
         them (the foot is the toe or the heel)."""
         active = self._contact_rows[:, 0].tolist()
+        active.append(0.0)
         i = self._touch_index
         return (active[i[0]] != 0.0 or active[i[1]] != 0.0, active[i[2]] != 0.0,
                 active[i[3]] != 0.0, active[i[4]] != 0.0)
@@ -295,8 +304,9 @@ class Physics:
         lim = p.torque_limit
         if not (math.isfinite(tau_hip) and math.isfinite(tau_knee)):
             tau_hip = tau_knee = 0.0        # a motor refuses a command it cannot represent
-        tau_hip = min(lim, max(-lim, tau_hip))
-        tau_knee = min(lim, max(-lim, tau_knee))
+        # floats whatever came in (an int or numpy scalar would make numba compile another version)
+        tau_hip = float(min(lim, max(-lim, tau_hip)))
+        tau_knee = float(min(lim, max(-lim, tau_knee)))
         self.tau_applied = (tau_hip, tau_knee)
         planar.step(self._state, self._contact_rows, self._geometry, self._bodies, self._params,
                     tau_hip, tau_knee, self.dt / self.substeps, self.substeps)

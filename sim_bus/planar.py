@@ -21,7 +21,11 @@ Contact, friction and stops are those of the module docstring of `sim_bus.physic
 state (10,) = q then qd; contacts (n, 4) = active, anchor, fx, fz per contact point;
 geometry (n, 3) = body index (0 link3, 1 link2, 2 link1), local x, local z;
 bodies (3, 6) = mass, com x, com z, inertia about the com (y), joint x, joint z (the joint's
-placement in its parent's frame; unused for link3); params: see `PARAM_INDEX`.
+placement in its parent's frame; unused for link3); params: in `PARAM_NAMES` order.
+
+The functions have explicit signatures, so numba compiles them once, at import (about 3 s the
+first time on a machine; later imports load numba's cache beside this file, or from
+NUMBA_CACHE_DIR where the package's folder is read-only), and never again mid-run.
 """
 
 from __future__ import annotations
@@ -35,10 +39,17 @@ PARAM_NAMES = ("normal_stiffness", "normal_damping", "tangential_stiffness", "ta
                "friction", "contact_enabled", "gravity", "viscous_knee", "viscous_hip", "coulomb_knee",
                "coulomb_hip", "coulomb_velocity", "stop_stiffness", "stop_damping", "limit_knee",
                "limit_hip", "sign_knee", "sign_hip")
-PARAM_INDEX = {n: i for i, n in enumerate(PARAM_NAMES)}
+# Each parameter's index by name (numba reads these globals as constants when it compiles).
+(_K_N, _D_N, _K_T, _D_T, _MU, _CONTACT, _GRAVITY, _VISC_KNEE, _VISC_HIP, _COUL_KNEE, _COUL_HIP, _COUL_V,
+ _STOP_K, _STOP_D, _LIMIT_KNEE, _LIMIT_HIP, _SIGN_KNEE, _SIGN_HIP) = range(len(PARAM_NAMES))
+assert PARAM_NAMES.index("sign_hip") == _SIGN_HIP and PARAM_NAMES.index("gravity") == _GRAVITY
+
+_F64 = "float64"
+_VEC = "float64[::1]"
+_MAT = "float64[:, ::1]"
 
 
-@njit(cache=True)
+@njit(f"{_F64}({_F64}, {_F64}, {_F64}, {_F64}, {_F64}, {_F64}, {_F64}, {_F64})", cache=True)
 def _passive(angle: float, rate: float, limit: float, viscous: float, coulomb: float, vc: float,
              stop_k: float, stop_d: float) -> float:
     """Viscous and smoothed Coulomb friction plus the one-sided mechanical stop, N m."""
@@ -60,7 +71,7 @@ def _passive(angle: float, rate: float, limit: float, viscous: float, coulomb: f
     return tau
 
 
-@njit(cache=True)
+@njit(f"{_VEC}({_VEC}, {_MAT}, {_F64}, {_F64}, {_F64}, {_VEC})", cache=True)
 def accelerations(state: np.ndarray, bodies: np.ndarray, gravity: float, sk: float, sh: float,
                   gen: np.ndarray) -> np.ndarray:
     """qdd (5,) for the generalised forces `gen` (5,) at `state` (10,)."""
@@ -138,15 +149,15 @@ def accelerations(state: np.ndarray, bodies: np.ndarray, gravity: float, sk: flo
     return out
 
 
-@njit(cache=True)
+@njit(f"void({_VEC}, {_MAT}, {_MAT}, {_MAT}, {_VEC}, {_F64}, {_F64}, {_F64}, int64)", cache=True)
 def step(state: np.ndarray, contacts: np.ndarray, geometry: np.ndarray, bodies: np.ndarray,
          params: np.ndarray, tau_hip: float, tau_knee: float, h: float, substeps: int) -> None:
     """Advance `substeps` semi-implicit Euler steps of `h` seconds in place, torques held (N m)."""
-    k, d = params[0], params[1]
-    kt, dtg, mu = params[2], params[3], params[4]
-    contact_enabled = params[5] != 0.0
-    gravity = params[6]
-    sk, sh = params[16], params[17]
+    k, d = params[_K_N], params[_D_N]
+    kt, dtg, mu = params[_K_T], params[_D_T], params[_MU]
+    contact_enabled = params[_CONTACT] != 0.0
+    gravity = params[_GRAVITY]
+    sk, sh = params[_SIGN_KNEE], params[_SIGN_HIP]
     gen = np.zeros(5)
     for _ in range(substeps):
         phi3 = state[2]
@@ -211,10 +222,10 @@ def step(state: np.ndarray, contacts: np.ndarray, geometry: np.ndarray, bodies: 
                     gk += sk * (fx * (pz - z2) - fz * (px - x2))
                 if body == 2:
                     gh += sh * (fx * (pz - z1) - fz * (px - x1))
-        gk += tau_knee + _passive(state[3], state[8], params[14], params[7], params[9], params[11],
-                                  params[12], params[13])
-        gh += tau_hip + _passive(state[4], state[9], params[15], params[8], params[10], params[11],
-                                 params[12], params[13])
+        gk += tau_knee + _passive(state[3], state[8], params[_LIMIT_KNEE], params[_VISC_KNEE],
+                                  params[_COUL_KNEE], params[_COUL_V], params[_STOP_K], params[_STOP_D])
+        gh += tau_hip + _passive(state[4], state[9], params[_LIMIT_HIP], params[_VISC_HIP],
+                                 params[_COUL_HIP], params[_COUL_V], params[_STOP_K], params[_STOP_D])
         gen[0], gen[1], gen[2], gen[3], gen[4] = gx, gz, g3, gk, gh
         acc = accelerations(state, bodies, gravity, sk, sh, gen)
         # Semi-implicit Euler: the new velocity moves the position.

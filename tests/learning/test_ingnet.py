@@ -160,3 +160,25 @@ def test_explicit_error_allocates_without_changing_the_output():
     assert net.maybe_allocate(far, before, error=0.5)
     np.testing.assert_allclose(net.output(far), before)
     assert net.n_units == 2
+
+
+def test_remembered_basis_follows_new_units_and_weights_and_is_not_shared():
+    net = _net(capacity=1)
+    x = np.array([0.3, -0.2])
+    net.maybe_allocate([0.0, 0.0], [1.0])
+    net.maybe_allocate([2.0, 0.0], [3.0])
+    b = net.activations(x)
+    y = net.output(x)
+    assert y[0] == pytest.approx(b @ np.array([1.0, 3.0]))
+    b[:] = 0.0                                     # the caller's copy, not the remembered basis
+    assert net.output(x)[0] == pytest.approx(y[0])
+    net.weights[:, 0] = [5.0, 7.0]                 # new weights, same basis
+    assert net.output(x)[0] == pytest.approx(net.activations(x) @ np.array([5.0, 7.0]))
+    assert net.maybe_allocate([1.0, 1.2], [0.0])   # a third unit (growth past capacity)
+    fresh = _net(capacity=8)
+    for c, w in zip(net.centres, net.weights):
+        fresh.maybe_allocate(c, w)
+    assert net.n_units == fresh.n_units == 3
+    np.testing.assert_array_equal(net.activations(x), fresh.activations(x))
+    np.testing.assert_array_equal(net.output(x), fresh.output(x))
+    assert net.activations(x).shape == (3,)

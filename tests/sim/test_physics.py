@@ -207,3 +207,23 @@ def test_torque_is_saturated(robot_config):
     assert robot.truth().tau == (24.0, -24.0)
     robot.step(float("nan"), 1.0)
     assert robot.truth().tau == (0.0, 0.0)
+
+
+def test_one_kinematics_pass_gives_theta_m_and_heights():
+    from standup.drivers.kinematics import Kinematics
+
+    kin = Kinematics()
+    for pitch, hip, knee in ((1.5, 0.0, 0.0), (1.2, -1.7, 0.3), (0.1, -0.4, 0.2)):
+        theta_m, head, hip_h = kin.task_state(pitch, hip, knee)
+        assert theta_m == pytest.approx(kin.theta_m(pitch, hip, knee), abs=1e-12)
+        assert (head, hip_h) == pytest.approx(kin.heights(pitch, hip, knee), abs=1e-12)
+
+
+def test_estimator_feed_then_estimate_is_update():
+    from standup.drivers.estimator import StateEstimator
+
+    a, b = StateEstimator(0.001, 16384), StateEstimator(0.001, 16384)
+    readings = [(0, 100, -20, 1.5, 0.1), (1, 104, -22, 1.49, 0.2), (3, None, -30, None, None), (4, 120, -31, 1.4, 0.3)]
+    for k, *r in readings:
+        b.feed(k, *r)
+        assert b.estimate(k) == a.update(k, *r)
