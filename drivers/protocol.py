@@ -125,6 +125,17 @@ _FAULT_SIGNALS = (("FaultWatchdog", DriverFault.WATCHDOG),
                   ("FaultHardware", DriverFault.HARDWARE))
 
 
+#: The signals of the frames sent every tick, in the DBC's order (Protocol checks it).
+_TICK_SIGNALS = {
+    FrameId.SYNC: ("SyncCounter",),
+    FrameId.TORQUE_CMD: ("HipTorque", "KneeTorque", "SyncCounter", "Enable", "RollingCounter"),
+    FrameId.HIP_ENCODER: ("PositionCounts", "SyncCounter", "Error", "Warning", "NotReferenced", "RollingCounter"),
+    FrameId.KNEE_ENCODER: ("PositionCounts", "SyncCounter", "Error", "Warning", "NotReferenced", "RollingCounter"),
+    FrameId.INCLINOMETER: ("Pitch", "PitchRate", "SyncCounter", "Error", "RateSaturated", "NotSettled",
+                           "RollingCounter"),
+}
+
+
 class FrameFault(str, enum.Enum):
     """Why a received frame was dropped."""
 
@@ -252,13 +263,16 @@ class _Field:
 
 
 class Codec:
-    """One DBC message: pack a signal dict to bytes with its CRC, unpack and check bytes.
+    """One DBC message: pack signal values to bytes with their CRC, unpack and check bytes.
 
     Every signal of this DBC is a little-endian integer field, so each is compiled from the DBC
     into a shift and a mask, and the CRC, range checks, saturation and "not commanded" value are
     handled in the same pass: cantools' own encode/decode (about 4-5 us a 7-signal frame here)
-    would need a second pass for those. bench/bench_can.py measures both; the tests check this
-    codec against cantools' encode/decode for every message.
+    would need a second pass for those. Each message's pack and unpack are generated as
+    straight-line Python from its signals (as `collections.namedtuple` generates its class):
+    no loop over a signal table, no dict in between for the frame classes, which take
+    `pack_args` / `unpack_args` in `names` order. bench/bench_can.py measures them; the tests
+    check this codec against cantools' encode/decode for every message.
 
     Range checks use the DBC's [min|max]. On packing, values are saturated to what the raw bits
     hold, so an out-of-range value is sent as an out-of-range value, never wrapped into a small
@@ -279,55 +293,85 @@ class Codec:
         if crc.start != 8 * (self.length - 1) or crc.length != 8:
             raise ValueError(f"{self.name}: Crc must be the last byte")
         counter = next((s for s in message.signals if s.name == "RollingCounter"), None)
-        self._counter_start = counter.start if counter is not None else -1
         fields = [_Field(s) for s in message.signals if s.name != "Crc"]
-        # plain tuples: unpacking them in the loop costs a third of attribute look-ups
-        self._rows = tuple((f.name, f.start, f.mask, f.sign, f.scale, f.offset, f.integer,
-                            f.raw_lo, f.raw_hi, f.lo, f.hi, f.sentinel) for f in fields)
+        self.names: tuple[str, ...] = tuple(f.name for f in fields)
+        namespace = {"crc8": crc8, "BadFrame": BadFrame, "FrameFault": FrameFault, "nan": math.nan}
+        exec(_pack_source(self.name, self.length, fields), namespace)
+        exec(_unpack_source(self.name, self.frame_id, self.length, fields,
+                            counter.start if counter is not None else None), namespace)
+        self.pack_args = namespace["pack_args"]
+        self.unpack_args = namespace["unpack_args"]
 
     def pack(self, values: dict[str, Any]) -> bytes:
         """Encode `values` (DBC units; every signal but Crc) into the frame's bytes with CRC."""
-        raw = 0
-        for name, start, mask, _sign, scale, offset, integer, raw_lo, raw_hi, _lo, _hi, sentinel in self._rows:
-            v = values[name]
-            if v != v:                                   # NaN
-                if sentinel is None:
-                    raise ValueError(f"{self.name}.{name}: NaN has no encoding")
-                r = sentinel
-            else:
-                r = int(v) if integer else round((v - offset) / scale)
-                if r < raw_lo:
-                    r = raw_lo
-                elif r > raw_hi:
-                    r = raw_hi
-            raw |= (r & mask) << start
-        data = bytearray(raw.to_bytes(self.length, "little"))
-        data[-1] = crc8(memoryview(data)[:-1])
-        return bytes(data)
+        return self.pack_args(*[values[n] for n in self.names])
 
     def unpack(self, data: bytes | bytearray) -> dict[str, Any]:
         """Check length, CRC and ranges of `data` and decode it (DBC units); raise `BadFrame`."""
-        if len(data) != self.length:
-            raise BadFrame(FrameFault.LENGTH, self.frame_id,
-                           f"{self.name} has {len(data)} bytes, expected {self.length}")
-        if crc8(memoryview(data)[:-1]) != data[-1]:
-            raise BadFrame(FrameFault.CRC, self.frame_id, f"{self.name} CRC-8 mismatch")
-        raw = int.from_bytes(data, "little")
-        values: dict[str, Any] = {}
-        for name, start, mask, sign, scale, offset, integer, _rlo, _rhi, lo, hi, sentinel in self._rows:
-            r = (raw >> start) & mask
-            if r & sign:
-                r -= mask + 1
-            if r == sentinel:
-                values[name] = math.nan
-                continue
-            v = r if integer else r * scale + offset
-            if not lo <= v <= hi:
-                counter = (raw >> self._counter_start) & 0xF if self._counter_start >= 0 else None
-                raise BadFrame(FrameFault.OUT_OF_RANGE, self.frame_id,
-                               f"{self.name}.{name} = {v} outside [{lo}, {hi}]", counter)
-            values[name] = v
-        return values
+        return dict(zip(self.names, self.unpack_args(data)))
+
+
+def _pack_source(message: str, length: int, fields: list[_Field]) -> str:
+    """`pack_args(<signals>) -> bytes`: saturate, encode, add the CRC."""
+    args = ", ".join(f"v{i}" for i in range(len(fields)))
+    lines = [f"def pack_args({args}):", "    raw = 0"]
+    for i, f in enumerate(fields):
+        v = f"v{i}"
+        if f.sentinel is None:
+            lines.append(f"    if {v} != {v}: raise ValueError({message + '.' + f.name + ': NaN has no encoding'!r})")
+            body = "    "
+        else:
+            lines.append(f"    if {v} != {v}: r = {f.sentinel}")
+            lines.append("    else:")
+            body = "        "
+        expr = f"int({v})" if f.integer else f"round(({v} - {f.offset!r}) / {f.scale!r})"
+        lines += [f"{body}r = {expr}",
+                  f"{body}if r < {f.raw_lo}: r = {f.raw_lo}",
+                  f"{body}elif r > {f.raw_hi}: r = {f.raw_hi}",
+                  f"    raw |= (r & {f.mask}) << {f.start}"]
+    lines += [f"    data = bytearray(raw.to_bytes({length}, 'little'))",
+              "    data[-1] = crc8(memoryview(data)[:-1])",
+              "    return bytes(data)"]
+    return "\n".join(lines) + "\n"
+
+
+def _unpack_source(message: str, frame_id: int, length: int, fields: list[_Field],
+                   counter_start: int | None) -> str:
+    """`unpack_args(data) -> tuple` of the signals in order, after the length, CRC and range
+    checks (BadFrame otherwise; an out-of-range frame names its rolling counter)."""
+    counter = f"(raw >> {counter_start}) & 0xF" if counter_start is not None else "None"
+    lines = ["def unpack_args(data):",
+             f"    if len(data) != {length}:",
+             f"        raise BadFrame(FrameFault.LENGTH, {frame_id}, "
+             f"f'{message} has {{len(data)}} bytes, expected {length}')",
+             "    if crc8(memoryview(data)[:-1]) != data[-1]:",
+             f"        raise BadFrame(FrameFault.CRC, {frame_id}, '{message} CRC-8 mismatch')",
+             "    raw = int.from_bytes(data, 'little')"]
+    for i, f in enumerate(fields):
+        v = f"v{i}"
+        lines.append(f"    {v} = (raw >> {f.start}) & {f.mask}")
+        if f.sign:
+            lines.append(f"    if {v} & {f.sign}: {v} -= {f.mask + 1}")
+        ind = "    "
+        if f.sentinel is not None:
+            # the raw sentinel means "not commanded": NaN, no range check
+            lines += [f"    if {v} == {f.sentinel}: {v} = nan", "    else:"]
+            ind = "        "
+        if not f.integer:
+            lines.append(f"{ind}{v} = {v} * {f.scale!r} + {f.offset!r}")
+        bits_lo = -(f.mask + 1) // 2 if f.sign else 0
+        bits_hi = f.mask // 2 if f.sign else f.mask
+        if f.sentinel is not None:
+            bits_lo = f.sentinel + 1
+        span = sorted((bits_lo * f.scale + f.offset, bits_hi * f.scale + f.offset))
+        if f.lo > span[0] or f.hi < span[1]:        # else every value the bits hold is in range
+            lines += [f"{ind}if not {f.lo!r} <= {v} <= {f.hi!r}:",
+                      f"{ind}    raise BadFrame(FrameFault.OUT_OF_RANGE, {frame_id}, "
+                      f"f'{message}.{f.name} = {{{v}}} outside [{f.lo}, {f.hi}]', {counter})"]
+        elif f.sentinel is not None and f.integer:
+            lines.append(f"{ind}pass")
+    lines.append(f"    return ({', '.join(f'v{i}' for i in range(len(fields)))},)")
+    return "\n".join(lines) + "\n"
 
 
 class Protocol:
@@ -355,6 +399,16 @@ class Protocol:
         }
         self._heartbeat_nodes = {fid.value: node for node, fid in HEARTBEAT_IDS.items()}
         self._encoder_nodes = {fid.value: node for node, fid in ENCODER_IDS.items()}
+        # The four frames of every tick go through positional pack/unpack in the DBC's signal
+        # order; a DBC that orders them otherwise is refused here rather than misread later.
+        for fid, names in _TICK_SIGNALS.items():
+            if self.codecs[fid].names != names:
+                raise ValueError(f"{path}: {fid.name} signals must be {names}, got {self.codecs[fid].names}")
+        self._hip_pack = self.codecs[FrameId.HIP_ENCODER].pack_args
+        self._knee_pack = self.codecs[FrameId.KNEE_ENCODER].pack_args
+        self._encoders = {Sync: self._encode_sync, TorqueCommand: self._encode_command,
+                          EncoderFrame: self._encode_encoder, InclinometerFrame: self._encode_inclinometer,
+                          DriverStatusFrame: self._encode_status, Heartbeat: self._encode_heartbeat}
 
     # encoding
 
@@ -365,38 +419,43 @@ class Protocol:
 
     def encode_data(self, frame: Frame) -> tuple[int, bytes]:
         """(arbitration id, data bytes) of `frame`."""
-        if isinstance(frame, Sync):
-            return FrameId.SYNC, self._sync.pack({"SyncCounter": frame.sync_counter})
-        if isinstance(frame, TorqueCommand):
-            return FrameId.TORQUE_CMD, self._cmd.pack({
-                "HipTorque": frame.hip_torque, "KneeTorque": frame.knee_torque,
-                "SyncCounter": frame.sync_counter, "Enable": int(frame.enable),
-                "RollingCounter": frame.rolling_counter})
-        if isinstance(frame, EncoderFrame):
-            fid = ENCODER_IDS[frame.node]
-            return fid, self.codecs[fid].pack({
-                "PositionCounts": frame.position_counts, "SyncCounter": frame.sync_counter,
-                "Error": int(frame.error), "Warning": int(frame.warning),
-                "NotReferenced": int(frame.not_referenced), "RollingCounter": frame.rolling_counter})
-        if isinstance(frame, InclinometerFrame):
-            return FrameId.INCLINOMETER, self._incl.pack({
-                "Pitch": frame.pitch / DEG, "PitchRate": frame.pitch_rate / DEG,
-                "SyncCounter": frame.sync_counter, "Error": int(frame.error),
-                "RateSaturated": int(frame.rate_saturated), "NotSettled": int(frame.not_settled),
-                "RollingCounter": frame.rolling_counter})
-        if isinstance(frame, DriverStatusFrame):
-            values = {"HipTorqueMeasured": frame.hip_torque, "KneeTorqueMeasured": frame.knee_torque,
-                      "Temperature": frame.temperature, "RollingCounter": frame.rolling_counter,
-                      "OutputEnabled": int(frame.output_enabled),
-                      "CommandRejected": int(frame.command_rejected)}
-            for name, bit in _FAULT_SIGNALS:
-                values[name] = int(bool(frame.faults & bit))
-            return FrameId.DRIVER_STATUS, self._status.pack(values)
-        if isinstance(frame, Heartbeat):
-            fid = HEARTBEAT_IDS[frame.node]
-            return fid, self.codecs[fid].pack({"State": int(frame.state),
-                                               "RollingCounter": frame.rolling_counter})
-        raise TypeError(f"not a frame of this protocol: {frame!r}")
+        encoder = self._encoders.get(type(frame))
+        if encoder is None:
+            raise TypeError(f"not a frame of this protocol: {frame!r}")
+        return encoder(frame)
+
+    def _encode_sync(self, frame: Sync) -> tuple[int, bytes]:
+        return FrameId.SYNC, self._sync.pack_args(frame.sync_counter)
+
+    def _encode_command(self, frame: TorqueCommand) -> tuple[int, bytes]:
+        return FrameId.TORQUE_CMD, self._cmd.pack_args(frame.hip_torque, frame.knee_torque, frame.sync_counter,
+                                                       int(frame.enable), frame.rolling_counter)
+
+    def _encode_encoder(self, frame: EncoderFrame) -> tuple[int, bytes]:
+        hip = frame.node is Node.HIP_ENCODER
+        if not hip and frame.node is not Node.KNEE_ENCODER:
+            raise KeyError(frame.node)
+        return (FrameId.HIP_ENCODER if hip else FrameId.KNEE_ENCODER), (self._hip_pack if hip else self._knee_pack)(
+            frame.position_counts, frame.sync_counter, int(frame.error), int(frame.warning),
+            int(frame.not_referenced), frame.rolling_counter)
+
+    def _encode_inclinometer(self, frame: InclinometerFrame) -> tuple[int, bytes]:
+        return FrameId.INCLINOMETER, self._incl.pack_args(
+            frame.pitch / DEG, frame.pitch_rate / DEG, frame.sync_counter, int(frame.error),
+            int(frame.rate_saturated), int(frame.not_settled), frame.rolling_counter)
+
+    def _encode_status(self, frame: DriverStatusFrame) -> tuple[int, bytes]:
+        values = {"HipTorqueMeasured": frame.hip_torque, "KneeTorqueMeasured": frame.knee_torque,
+                  "Temperature": frame.temperature, "RollingCounter": frame.rolling_counter,
+                  "OutputEnabled": int(frame.output_enabled),
+                  "CommandRejected": int(frame.command_rejected)}
+        for name, bit in _FAULT_SIGNALS:
+            values[name] = int(bool(frame.faults & bit))
+        return FrameId.DRIVER_STATUS, self._status.pack(values)
+
+    def _encode_heartbeat(self, frame: Heartbeat) -> tuple[int, bytes]:
+        fid = HEARTBEAT_IDS[frame.node]
+        return fid, self.codecs[fid].pack({"State": int(frame.state), "RollingCounter": frame.rolling_counter})
 
     # decoding
 
@@ -412,24 +471,19 @@ class Protocol:
         return decoder(frame_id, data)
 
     def _decode_sync(self, fid: int, data: bytes) -> Sync:
-        return Sync(self._sync.unpack(data)["SyncCounter"])
+        return Sync(self._sync.unpack_args(data)[0])
 
     def _decode_command(self, fid: int, data: bytes) -> TorqueCommand:
-        v = self._cmd.unpack(data)
-        return TorqueCommand(v["HipTorque"], v["KneeTorque"], bool(v["Enable"]), v["SyncCounter"],
-                             v["RollingCounter"])
+        hip, knee, sc, enable, rc = self._cmd.unpack_args(data)
+        return TorqueCommand(hip, knee, bool(enable), sc, rc)
 
     def _decode_encoder(self, fid: int, data: bytes) -> EncoderFrame:
-        v = self.codecs[fid].unpack(data)
-        return EncoderFrame(self._encoder_nodes[fid], v["PositionCounts"], v["SyncCounter"],
-                            v["RollingCounter"], bool(v["Error"]), bool(v["Warning"]),
-                            bool(v["NotReferenced"]))
+        counts, sc, error, warning, not_ref, rc = self.codecs[fid].unpack_args(data)
+        return EncoderFrame(self._encoder_nodes[fid], counts, sc, rc, bool(error), bool(warning), bool(not_ref))
 
     def _decode_inclinometer(self, fid: int, data: bytes) -> InclinometerFrame:
-        v = self._incl.unpack(data)
-        return InclinometerFrame(v["Pitch"] * DEG, v["PitchRate"] * DEG, v["SyncCounter"],
-                                 v["RollingCounter"], bool(v["Error"]), bool(v["RateSaturated"]),
-                                 bool(v["NotSettled"]))
+        pitch, rate, sc, error, saturated, not_settled, rc = self._incl.unpack_args(data)
+        return InclinometerFrame(pitch * DEG, rate * DEG, sc, rc, bool(error), bool(saturated), bool(not_settled))
 
     def _decode_status(self, fid: int, data: bytes) -> DriverStatusFrame:
         v = self._status.unpack(data)
