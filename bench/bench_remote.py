@@ -33,7 +33,7 @@ from standup.daemon.loop import Spine
 from standup.daemon.remote import Services
 from standup.daemon.safety import SafetyConfig
 from standup.drivers.devices import InterfaceConfig, RobotInterface
-from standup.drivers.protocol import FrameId, Protocol
+from standup.drivers.listener import CommandLog
 from standup.sim_bus.nodes import NodesConfig, SimNodes
 from standup.sim_bus.robot import SimRobot
 
@@ -65,30 +65,6 @@ for i in range(int(sys.argv[4])):
 print(json.dumps(out))
 s.close()
 """
-
-
-class BusWatch:
-    """TORQUE_CMD frames with their tick and CLOCK_MONOTONIC arrival."""
-
-    def __init__(self, channel: str) -> None:
-        self.bus = can.Bus(interface="virtual", channel=channel)
-        self.p = Protocol()
-        self.cmds: list[tuple[int, float, bool, float]] = []     # (k, monotonic s, enable, |tau| sum)
-        self.k = -1
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.run, daemon=True)
-        self.thread.start()
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            m = self.bus.recv(0.05)
-            if m is None:
-                continue
-            if m.arbitration_id == FrameId.SYNC:
-                self.k += 1
-            elif m.arbitration_id == FrameId.TORQUE_CMD:
-                f = self.p.decode(m)
-                self.cmds.append((self.k, time.monotonic(), f.enable, abs(f.hip_torque) + abs(f.knee_torque)))
 
 
 def make(telemetry: bool, port: int, out: Path, channel: str, every: int):
@@ -124,7 +100,7 @@ def phase(telemetry: bool, seconds: float, out: Path, rounds: int, estops: int, 
     port = 20000 + os.getpid() % 20000 + (1 if telemetry else 0)
     channel = f"bench-remote-{os.getpid()}-{telemetry}"
     spine, sim, services = make(telemetry, port, out, channel, every)
-    watch = BusWatch(channel)
+    watch = CommandLog(can.Bus(interface="virtual", channel=channel))
     costs: list[float] = []
     timed_hooks(spine, costs)
     stop = threading.Event()
@@ -146,8 +122,7 @@ def phase(telemetry: bool, seconds: float, out: Path, rounds: int, estops: int, 
     th.join(10)
     tel = services.telemetry.status()["telemetry"] if services.telemetry else None
     services.close()
-    watch.stop.set()
-    watch.thread.join(2)
+    watch.close()
     sim.stop()
     sim.port.close()
     spine.iface.close()
@@ -165,9 +140,10 @@ def phase(telemetry: bool, seconds: float, out: Path, rounds: int, estops: int, 
                                 for k, v in rt.items()}
         lat_ms, ticks = [], []
         for e in data["estop"]:
-            zero = next(c for c in watch.cmds if c[1] >= e["t_send"] and not c[2] and c[0] >= e["tick_at_arrival"])
-            lat_ms.append((zero[1] - e["t_send"]) * 1e3)
-            ticks.append(zero[0] - e["tick_at_arrival"])
+            zero = next(c for c in watch.commands
+                        if c.t >= e["t_send"] and not c.enable and c.k >= e["tick_at_arrival"])
+            lat_ms.append((zero.t - e["t_send"]) * 1e3)
+            ticks.append(zero.k - e["tick_at_arrival"])
         res["estop"] = {"n": len(lat_ms), "latency_ms_median": float(np.median(lat_ms)),
                         "latency_ms_p99": float(np.percentile(lat_ms, 99)), "latency_ms_max": float(max(lat_ms)),
                         "ticks_after_arrival_max": int(max(ticks)), "ticks_after_arrival": ticks}

@@ -24,7 +24,7 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.buslog import CommandLog
+from standup.drivers.listener import CommandLog
 from tests.can.conftest import unique_group
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"

@@ -21,7 +21,7 @@ from standup.daemon.loop import Spine
 from standup.daemon.remote import Services
 from standup.drivers.bus import BusConfig, open_bus
 from standup.sim_bus.nodes import SimNodes
-from tests.buslog import CommandLog
+from standup.drivers.listener import CommandLog
 from tests.daemon.conftest import hil  # noqa: F401  (the fixture, re-exported for these tests)
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]

@@ -1,5 +1,7 @@
-"""A listener on a real bus that records what went to the motors: every TORQUE_CMD decoded,
-numbered by the SYNC it answers (SYNC frames counted from the first one heard, tick 0)."""
+"""A listener on the bus that records what went to the motors: every TORQUE_CMD decoded,
+numbered by the SYNC it answers (SYNC frames counted from the first one heard, tick 0), with
+its arrival time. The tests use it to check what the motors were sent (zero torque on every
+way out, e-stop latency); bench/bench_remote.py to time an e-stop from the wire."""
 
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ class Command(NamedTuple):
 
 
 class CommandLog:
+    """Listens on `bus` (its own node's connection; closed by `close`) from a thread."""
+
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.protocol = Protocol()
