@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -77,19 +78,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-PACKAGES = ("drivers", "sim_bus", "learning", "daemon", "config")
-
-
 def run_baseline(rev: str, trials: int, seed: int, block: int) -> dict:
     """This benchmark on the package as it was at `rev`; returns that run's results."""
     repo = Path(__file__).resolve().parent.parent
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
         tree, pkg = Path(tmp) / "tree", Path(tmp) / "path" / "standup"
+        subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)   # a killed run's
         subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
         try:
             pkg.mkdir(parents=True)
-            for name in PACKAGES:
-                (pkg / name).symlink_to(tree / name)
+            # the packages as that revision's pyproject.toml maps them (standup.<name> -> folder)
+            dirs = tomllib.loads((tree / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+            for name, folder in dirs.items():
+                (pkg / name.removeprefix("standup.")).symlink_to(tree / folder)
             out = Path(tmp) / "baseline.json"
             env = dict(os.environ, PYTHONPATH=str(pkg.parent))
             print(f"baseline: {rev}", flush=True)
@@ -100,7 +101,8 @@ def run_baseline(rev: str, trials: int, seed: int, block: int) -> dict:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=True)
     rev_id = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", rev], capture_output=True,
                             text=True, check=True).stdout.strip()
-    return {"rev": rev_id, "sim_over_wall": res["sim_over_wall"], "blocks": res["blocks"]}
+    return {"rev": rev_id, "sim_over_wall": res["sim_over_wall"], "blocks": res["blocks"],
+            "load_average": res["load_average"]}
 
 
 if __name__ == "__main__":
