@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r20|E2|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -16,7 +16,7 @@ E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (
 E1r20  E1 with a sub-goal achieved within 20 deg instead of 10 (HRLParams.reach_deg = 20): the
     PD servo's own stand-up passes the grid's theta_m = 30 and 0 postures at 14-22 deg
     (bench/e1_paths.py), so if E1's 0/10 is that 10-deg test, E1r20's runs stand up.
-    Compared with the same thesis figures as E1.
+    Compared with the same thesis figures as E1. E1r15: the same at 15 deg.
 E2  sec. 3.3.2, Table 3.2: the one-joint robot (theta2 servoed to 0), X = (theta_m, theta1),
     Delta theta_m = 30 deg and Delta theta1 = 25 (E2a), 30 (E2b), 50 (E2c) deg, sigma_1 = 0.3,
     otherwise sec. 3.3.1's values; 10 runs of up to 1000 trials, the 10th stand-up ends a run.
@@ -59,6 +59,8 @@ THESIS = {
            "simulated_minutes": 30},
     "E1cell": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
                "simulated_minutes": 30},
+    "E1r15": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
+              "simulated_minutes": 30},
     "E1r20": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
               "simulated_minutes": 30},
     "E2a": {"runs_succeeding": 9, "of_runs": 10, "mean_trials_to_10th_success": 408, "subgoals": 6.3,
@@ -93,8 +95,8 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         return cfg
     if exp == "E1cell":
         return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach="cell"))
-    if exp == "E1r20":
-        return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach_deg=20.0))
+    if exp in ("E1r15", "E1r20"):
+        return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach_deg=float(exp[3:])))
     if exp in E2_STEP_DEG:
         return dataclasses.replace(cfg, trials=1000, agent=_one_joint(cfg.agent, E2_STEP_DEG[exp]))
     if exp == "E3":

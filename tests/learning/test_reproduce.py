@@ -33,10 +33,10 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.hip_range_deg == (-150.0, 0.0)
         return
     assert isinstance(agent, HierarchicalAgent)
-    if exp in ("E1", "E1cell", "E1r20"):
+    if exp in ("E1", "E1cell", "E1r15", "E1r20"):
         assert agent.grid.shape == (4, 4, 2) and not cfg.one_joint
         assert agent.params.reach == ("cell" if exp == "E1cell" else "ball")
-        assert agent.reach == pytest.approx(math.radians(20.0 if exp == "E1r20" else 10.0))
+        assert agent.reach == pytest.approx(math.radians({"E1r15": 15.0, "E1r20": 20.0}.get(exp, 10.0)))
         return
     assert cfg.one_joint and cfg.trials == 1000 and agent.params.noise.sigma1 == 0.3
     dtheta1 = {"E2a": 25, "E2b": 30, "E2c": 50, "E4": 30}[exp]
