@@ -83,12 +83,16 @@ def run_baseline(rev: str, trials: int, seed: int, block: int) -> dict:
     repo = Path(__file__).resolve().parent.parent
     with tempfile.TemporaryDirectory(prefix="bench-baseline-") as tmp:
         tree, pkg = Path(tmp) / "tree", Path(tmp) / "path" / "standup"
-        subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)   # a killed run's
+        # forget the worktrees whose folders are gone (a run killed before it removed its own)
+        subprocess.run(["git", "-C", str(repo), "worktree", "prune"], check=True)
         subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
         try:
             pkg.mkdir(parents=True)
             # the packages as that revision's pyproject.toml maps them (standup.<name> -> folder)
-            dirs = tomllib.loads((tree / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+            setuptools = tomllib.loads((tree / "pyproject.toml").read_text()).get("tool", {}).get("setuptools", {})
+            dirs = setuptools.get("package-dir")
+            if not dirs or not all(n.startswith("standup.") and n.count(".") == 1 for n in dirs):
+                raise SystemExit(f"--baseline-rev {rev}: its pyproject.toml has no standup.<name> package-dir map")
             for name, folder in dirs.items():
                 (pkg / name.removeprefix("standup.")).symlink_to(tree / folder)
             out = Path(tmp) / "baseline.json"

@@ -254,6 +254,8 @@ class _Field:
         raw_hi = (1 << (sig.length - 1)) - 1 if sig.is_signed else self.mask
         self.sentinel: int | None = None
         if sig.choices and NOT_COMMANDED_RAW in sig.choices:
+            if raw_lo != NOT_COMMANDED_RAW:
+                raise ValueError(f"{sig.name}: 'not commanded' ({NOT_COMMANDED_RAW}) must be the lowest raw value")
             self.sentinel = NOT_COMMANDED_RAW
             raw_lo += 1                       # a sender saturates to just above the sentinel
         self.raw_lo, self.raw_hi = raw_lo, raw_hi
@@ -294,11 +296,17 @@ class Codec:
             raise ValueError(f"{self.name}: Crc must be the last byte")
         counter = next((s for s in message.signals if s.name == "RollingCounter"), None)
         fields = [_Field(s) for s in message.signals if s.name != "Crc"]
+        for f in fields:
+            # the generated source spells names and bounds out
+            if not f.name.isidentifier() or not all(math.isfinite(x) for x in (f.lo, f.hi, f.scale, f.offset)):
+                raise ValueError(f"{self.name}.{f.name}: expected an identifier with finite scale, offset and range")
         self.names: tuple[str, ...] = tuple(f.name for f in fields)
         namespace = {"crc8": crc8, "BadFrame": BadFrame, "FrameFault": FrameFault, "nan": math.nan}
-        exec(_pack_source(self.name, self.length, fields), namespace)
-        exec(_unpack_source(self.name, self.frame_id, self.length, fields,
-                            counter.start if counter is not None else None), namespace)
+        exec(compile(_pack_source(self.name, self.length, fields), f"<codec {self.name} pack>", "exec"),
+             namespace)
+        exec(compile(_unpack_source(self.name, self.frame_id, self.length, fields,
+                                    counter.start if counter is not None else None),
+                     f"<codec {self.name} unpack>", "exec"), namespace)
         self.pack_args = namespace["pack_args"]
         self.unpack_args = namespace["unpack_args"]
 
@@ -361,15 +369,13 @@ def _unpack_source(message: str, frame_id: int, length: int, fields: list[_Field
             lines.append(f"{ind}{v} = {v} * {f.scale!r} + {f.offset!r}")
         bits_lo = -(f.mask + 1) // 2 if f.sign else 0
         bits_hi = f.mask // 2 if f.sign else f.mask
-        if f.sentinel is not None:
-            bits_lo = f.sentinel + 1
         span = sorted((bits_lo * f.scale + f.offset, bits_hi * f.scale + f.offset))
-        if f.lo > span[0] or f.hi < span[1]:        # else every value the bits hold is in range
+        # The check is left out only where every value the bits hold is in range (and there is
+        # no sentinel to reason about): the counters and flags.
+        if f.sentinel is not None or f.lo > span[0] or f.hi < span[1]:
             lines += [f"{ind}if not {f.lo!r} <= {v} <= {f.hi!r}:",
                       f"{ind}    raise BadFrame(FrameFault.OUT_OF_RANGE, {frame_id}, "
                       f"f'{message}.{f.name} = {{{v}}} outside [{f.lo}, {f.hi}]', {counter})"]
-        elif f.sentinel is not None and f.integer:
-            lines.append(f"{ind}pass")
     lines.append(f"    return ({', '.join(f'v{i}' for i in range(len(fields)))},)")
     return "\n".join(lines) + "\n"
 
@@ -421,7 +427,9 @@ class Protocol:
         """(arbitration id, data bytes) of `frame`."""
         encoder = self._encoders.get(type(frame))
         if encoder is None:
-            raise TypeError(f"not a frame of this protocol: {frame!r}")
+            encoder = next((e for t, e in self._encoders.items() if isinstance(frame, t)), None)
+            if encoder is None:
+                raise TypeError(f"not a frame of this protocol: {frame!r}")
         return encoder(frame)
 
     def _encode_sync(self, frame: Sync) -> tuple[int, bytes]:
@@ -432,8 +440,8 @@ class Protocol:
                                                        int(frame.enable), frame.rolling_counter)
 
     def _encode_encoder(self, frame: EncoderFrame) -> tuple[int, bytes]:
-        hip = frame.node is Node.HIP_ENCODER
-        if not hip and frame.node is not Node.KNEE_ENCODER:
+        hip = frame.node == Node.HIP_ENCODER
+        if not hip and frame.node != Node.KNEE_ENCODER:
             raise KeyError(frame.node)
         return (FrameId.HIP_ENCODER if hip else FrameId.KNEE_ENCODER), (self._hip_pack if hip else self._knee_pack)(
             frame.position_counts, frame.sync_counter, int(frame.error), int(frame.warning),

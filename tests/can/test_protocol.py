@@ -110,6 +110,45 @@ def test_out_of_range_is_sent_saturated_and_refused_on_receipt(proto: Protocol) 
     assert e.value.fault is FrameFault.OUT_OF_RANGE and e.value.rolling_counter == 0
 
 
+def test_every_signal_refuses_raw_values_outside_its_dbc_range(proto: Protocol) -> None:
+    """For every signal whose [min|max] is narrower than its bits, the raw values just outside
+    are refused with OUT_OF_RANGE and the frame's rolling counter; the ones just inside pass."""
+    from standup.drivers.protocol import crc8
+
+    checked = 0
+    for codec in proto.codecs.values():
+        msg = codec.message
+        base = {s.name: min(max(0, s.minimum if s.minimum is not None else 0), s.maximum if s.maximum is not None else 0)
+                for s in msg.signals if s.name != "Crc"}
+        if "RollingCounter" in base:
+            base["RollingCounter"] = 9
+        good = int.from_bytes(codec.pack(base), "little")
+        for sig in msg.signals:
+            if sig.name == "Crc" or sig.minimum is None:
+                continue
+            lo_raw, hi_raw = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+            limits = sorted(((sig.minimum - sig.offset) / sig.scale, (sig.maximum - sig.offset) / sig.scale))
+            cases = []
+            if math.floor(limits[0]) - 1 >= lo_raw and math.floor(limits[0]) - 1 != -32768:
+                cases += [(math.ceil(limits[0]) - 1, False), (math.ceil(limits[0]), True)]
+            if math.ceil(limits[1]) + 1 <= hi_raw:
+                cases += [(math.floor(limits[1]) + 1, False), (math.floor(limits[1]), True)]
+            for raw_value, ok in cases:
+                mask = (1 << sig.length) - 1
+                raw = (good & ~(mask << sig.start)) | ((raw_value & mask) << sig.start)
+                data = bytearray(raw.to_bytes(codec.length, "little"))
+                data[-1] = crc8(memoryview(data)[:-1])
+                if ok:
+                    codec.unpack(data)
+                else:
+                    with pytest.raises(BadFrame) as e:
+                        codec.unpack(data)
+                    assert e.value.fault is FrameFault.OUT_OF_RANGE and sig.name in str(e.value)
+                    assert e.value.rolling_counter == (9 if "RollingCounter" in base else None)
+                checked += 1
+    assert checked == 16         # the two commanded torques, pitch and pitch rate, both sides of each
+
+
 def test_length_crc_and_unknown_id_are_refused(proto: Protocol) -> None:
     msg = proto.encode(EncoderFrame(Node.HIP_ENCODER, 5, 1, 1))
     with pytest.raises(BadFrame, match="length"):
