@@ -68,10 +68,11 @@ class LearnedController(Controller):
         self._t0 = 0.0
 
     # ------------------------------------------------------------------ trial
-    def _observe(self, est: StateEstimate, t: float, outcome=None) -> Observation:
-        x = np.array(est.as_tuple())
-        head, _ = self.kin.heights(est.pitch, est.hip, est.knee)
-        return Observation(t - self._t0, x, self.kin.theta_m(est.pitch, est.hip, est.knee), head, outcome)
+    def _observe(self, est: StateEstimate, t: float, outcome=None,
+                 task: tuple[float, float, float] | None = None) -> Observation:
+        """`task`: (theta_m, head, hip heights) of `est` if already computed this tick."""
+        theta_m, head, _ = task or self.kin.task_state(est.pitch, est.hip, est.knee)
+        return Observation(t - self._t0, np.array(est.as_tuple()), theta_m, head, outcome)
 
     def start(self, est: StateEstimate, t: float) -> None:
         """A new trial from where the robot is (the session has put it lying at rest)."""
@@ -91,9 +92,10 @@ class LearnedController(Controller):
             self.start(est, t)
         self._ticks += 1
         if self.record is None and self._ticks % self.period == 0:
-            theta_m = self.kin.theta_m(est.pitch, est.hip, est.knee)
-            outcome = self.judge.update(t - self._t0, theta_m, *self.contacts(est.pitch, est.hip, est.knee))
-            nxt = self.agent.step(self._observe(est, t, outcome))
+            # one kinematics pass for the task rules and the observation
+            task = self.kin.task_state(est.pitch, est.hip, est.knee)
+            outcome = self.judge.update(t - self._t0, task[0], *self.contacts(est.pitch, est.hip, est.knee))
+            nxt = self.agent.step(self._observe(est, t, outcome, task))
             if nxt is None:
                 self.record = self.agent.record
                 # Hold where the trial ended, without the learned term, until the session acts.
