@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -23,6 +23,8 @@ E2  sec. 3.3.2, Table 3.2: the one-joint robot (theta2 servoed to 0), X = (theta
     `E2` runs the three one after the other. Over -150 <= theta1 <= 0 the three steps give 6, 5
     and 3 steps (the grid needs a whole number; all three divide 150). Thesis: 90% / 408 trials /
     6.3 sub-goals / 19 min; 100% / 375 / 4.5 / 16 min; 20% / 463 / 4 / 16 min.
+E2ar15  E2a with a 15-deg sub-goal test instead of 10 (the diagnosis E1r15 makes for E1),
+    compared with E2a's thesis figures.
 E3  sec. 3.3.3: the plain actor-critic (learning.plain) on the one-joint robot, reward 3.22,
     10 runs of up to 2000 trials. The thesis's "learned to stand up within 1685 trials (averaged
     over 5 successful runs out of 10)" is read with sec. 3.3.1's measure, "the number of trials
@@ -65,6 +67,8 @@ THESIS = {
               "simulated_minutes": 30},
     "E2a": {"runs_succeeding": 9, "of_runs": 10, "mean_trials_to_10th_success": 408, "subgoals": 6.3,
             "simulated_minutes": 19},
+    "E2ar15": {"runs_succeeding": 9, "of_runs": 10, "mean_trials_to_10th_success": 408, "subgoals": 6.3,
+               "simulated_minutes": 19},
     "E2b": {"runs_succeeding": 10, "of_runs": 10, "mean_trials_to_10th_success": 375, "subgoals": 4.5,
             "simulated_minutes": 16},
     "E2c": {"runs_succeeding": 2, "of_runs": 10, "mean_trials_to_10th_success": 463, "subgoals": 4.0,
@@ -99,6 +103,9 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach_deg=float(exp[3:])))
     if exp in E2_STEP_DEG:
         return dataclasses.replace(cfg, trials=1000, agent=_one_joint(cfg.agent, E2_STEP_DEG[exp]))
+    if exp == "E2ar15":
+        agent = dataclasses.replace(_one_joint(cfg.agent, E2_STEP_DEG["E2a"]), reach_deg=15.0)
+        return dataclasses.replace(cfg, trials=1000, agent=agent)
     if exp == "E3":
         return dataclasses.replace(cfg, trials=2000, agent_kind="plain", plain=PlainParams())
     if exp == "E4":

@@ -39,7 +39,8 @@ def test_experiment_config_builds_and_steps(exp):
         assert agent.reach == pytest.approx(math.radians({"E1r15": 15.0, "E1r20": 20.0}.get(exp, 10.0)))
         return
     assert cfg.one_joint and cfg.trials == 1000 and agent.params.noise.sigma1 == 0.3
-    dtheta1 = {"E2a": 25, "E2b": 30, "E2c": 50, "E4": 30}[exp]
+    dtheta1 = {"E2a": 25, "E2ar15": 25, "E2b": 30, "E2c": 50, "E4": 30}[exp]
+    assert agent.reach == pytest.approx(math.radians(15.0 if exp == "E2ar15" else 10.0))
     assert agent.grid.shape == (4, 150 // dtheta1 + 1)
     assert agent.grid.step == pytest.approx([math.radians(30), math.radians(dtheta1)])
     if exp == "E4":
