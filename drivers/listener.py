@@ -42,6 +42,11 @@ class CommandLog:
             if msg is None:
                 continue
             if msg.arbitration_id == FrameId.SYNC:
+                try:
+                    self.protocol.decode(msg)
+                except BadFrame:       # a corrupt SYNC starts no tick, for the nodes either
+                    self.bad += 1
+                    continue
                 self.syncs += 1
             elif msg.arbitration_id == FrameId.TORQUE_CMD:
                 try:
