@@ -29,23 +29,14 @@ class Kinematics:
         self._fid = {n: self.model.getFrameId(n) for n in ("toe", "heel", "hip_point", "head")}
         self.total_length = self._length()
 
-    def _place(self, pitch: float, hip: float, knee: float) -> np.ndarray:
-        q = np.array([0.0, 0.0, pitch, knee, hip])
-        pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        toe = self.data.oMf[self._fid["toe"]].translation
-        heel = self.data.oMf[self._fid["heel"]].translation
-        return 0.5 * (toe + heel)
-
     def theta_m(self, pitch: float, hip: float, knee: float) -> float:
         """Angle (rad) from the vertical of the line from the foot centre to the centre of mass:
         +pi/2 lying with the head towards +x, 0 upright (Fig. 3.1)."""
-        foot = self._place(pitch, hip, knee)
-        com = pin.centerOfMass(self.model, self.data, np.array([0.0, 0.0, pitch, knee, hip]))
-        return math.atan2(com[0] - foot[0], com[2] - foot[2])
+        return self.task_state(pitch, hip, knee)[0]
 
     def task_state(self, pitch: float, hip: float, knee: float) -> tuple[float, float, float]:
-        """(theta_m in rad, head height in m, hip height in m) from one kinematics pass."""
+        """(theta_m in rad, head height in m, hip height in m) from one kinematics pass; the
+        frame placements in `data` are this posture's afterwards."""
         q = np.array([0.0, 0.0, pitch, knee, hip])
         com = pin.centerOfMass(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
@@ -57,9 +48,8 @@ class Kinematics:
 
     def heights(self, pitch: float, hip: float, knee: float) -> tuple[float, float]:
         """(head, hip) heights in m above the foot centre."""
-        foot = self._place(pitch, hip, knee)
-        return (float(self.data.oMf[self._fid["head"]].translation[2] - foot[2]),
-                float(self.data.oMf[self._fid["hip_point"]].translation[2] - foot[2]))
+        _, head, hip_height = self.task_state(pitch, hip, knee)
+        return head, hip_height
 
     def _length(self) -> float:
         """Total length L of the straight robot, foot centre to head (eq. 3.10, 3.22), m."""

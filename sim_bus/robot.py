@@ -96,13 +96,6 @@ class SimRobot:
         q, v = self.physics.q, self.physics.v
         return self.sensors.sample(hip=q[4], knee=q[3], pitch=q[2], pitch_rate=v[2])
 
-    def task_inputs(self) -> tuple[float, bool, bool, bool, bool]:
-        """(theta_m, foot, knee, hip, head touching) for the task rules, cheaper than truth()."""
-        ph = self.physics
-        c = ph.contacts
-        return (ph.theta_m(), c["toe"].active or c["heel"].active,
-                c["knee_point"].active, c["hip_point"].active, c["head"].active)
-
     def truth(self) -> GroundTruth:
         ph = self.physics
         q, v = ph.q, ph.v

@@ -41,7 +41,9 @@ def test_planar_chain_matches_pinocchio():
     ids = [kin.model.getFrameId(n) for n in CHAIN]
     for pitch, hip, knee in rng.uniform(-2.5, 2.5, (50, 3)):
         pts, com, theta_m = chain.posture(pitch, hip, knee)
-        foot = kin._place(pitch, hip, knee)
+        kin.task_state(pitch, hip, knee)        # leaves the posture's frames in kin.data
+        foot = 0.5 * (kin.data.oMf[kin.model.getFrameId("toe")].translation
+                      + kin.data.oMf[kin.model.getFrameId("heel")].translation)
         for (x, z), f in zip(pts, ids):
             ref = kin.data.oMf[f].translation - foot
             assert x == pytest.approx(ref[0], abs=1e-12) and z == pytest.approx(ref[2], abs=1e-12)

@@ -210,13 +210,24 @@ def test_torque_is_saturated(robot_config):
 
 
 def test_one_kinematics_pass_gives_theta_m_and_heights():
+    import pinocchio as pin
+
     from standup.drivers.kinematics import Kinematics
 
     kin = Kinematics()
+    m, d = kin.model, kin.data
     for pitch, hip, knee in ((1.5, 0.0, 0.0), (1.2, -1.7, 0.3), (0.1, -0.4, 0.2)):
         theta_m, head, hip_h = kin.task_state(pitch, hip, knee)
-        assert theta_m == pytest.approx(kin.theta_m(pitch, hip, knee), abs=1e-12)
-        assert (head, hip_h) == pytest.approx(kin.heights(pitch, hip, knee), abs=1e-12)
+        # the reference, straight from Pinocchio: frames and centre of mass of the posture
+        q = np.array([0.0, 0.0, pitch, knee, hip])
+        pin.forwardKinematics(m, d, q)
+        pin.updateFramePlacements(m, d)
+        z = {n: d.oMf[m.getFrameId(n)].translation.copy() for n in ("toe", "heel", "head", "hip_point")}
+        foot = 0.5 * (z["toe"] + z["heel"])
+        com = pin.centerOfMass(m, d, q)
+        assert theta_m == pytest.approx(math.atan2(com[0] - foot[0], com[2] - foot[2]), abs=1e-12)
+        assert (head, hip_h) == pytest.approx((z["head"][2] - foot[2], z["hip_point"][2] - foot[2]), abs=1e-12)
+        assert kin.theta_m(pitch, hip, knee) == theta_m and kin.heights(pitch, hip, knee) == (head, hip_h)
 
 
 def test_estimator_feed_then_estimate_is_update():
