@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6 [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -9,6 +9,10 @@ table is printed for bench/RESULTS.md.
 E1  sec. 3.3.1: three-link robot, 10 runs of up to 1000 trials, a run ends at its 10th stand-up.
     Thesis: 7/10 runs succeed, 749 trials to the 10th success (mean over successful runs),
     4.3 sub-goals, 30 min of simulated time.
+E6  sec. 4.8: chapter 4's learner (config/train-ch4.toml: SMDP Q-learning upper level, 4.35 and
+    4.40; option learning with the linear term of 4.41; the final option learning the hold) on
+    the three-link robot with the thesis's 10-deg sub-goal test, 10 runs of up to 1000 trials.
+    Thesis: "successfully stand-up with 747 trials" (no number of runs given).
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -50,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from standup.config import default_path
 from standup.daemon import traincmd
 from standup.learning.hierarchy import HRLParams
 from standup.learning.plain import PlainParams
@@ -75,6 +80,8 @@ THESIS = {
             "simulated_minutes": 16},
     "E3": {"runs_succeeding": 5, "of_runs": 10, "mean_trials_to_10th_success": 1685, "subgoals": None,
            "simulated_minutes": 56},
+    "E6": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 747, "subgoals": None,
+           "simulated_minutes": None},
     "E4": {"runs_succeeding": 0, "of_runs": 10, "runs_with_a_stand_up": 0,
            "mean_trials_to_10th_success": None, "subgoals": None, "simulated_minutes": None},
 }
@@ -94,6 +101,8 @@ def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
 def config_for(exp: str) -> traincmd.TrainConfig:
     """The TrainConfig of one experiment: train.toml's (the thesis's sec. 3.3.1 values) with the
     changes each section states (see the module doc)."""
+    if exp == "E6":
+        return traincmd.load_train_config(default_path("train-ch4.toml"))[0]
     cfg, _ = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
@@ -156,7 +165,7 @@ def table(res: dict) -> str:
     t, o = res["thesis"], res["ours"]
     fmt = lambda v, nd=0: "-" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
     lines = ["| measure | thesis | ours |", "|---|---|---|",
-             f"| runs reaching 10 stand-ups | {t['runs_succeeding']}/{t['of_runs']} | {o['runs_succeeding']}/{o['of_runs']}"
+             f"| runs reaching 10 stand-ups | {fmt(t['runs_succeeding'])}/{fmt(t['of_runs'])} | {o['runs_succeeding']}/{o['of_runs']}"
              f" ({o['runs_finished']} finished) |",
              f"| runs with any stand-up | {fmt(t.get('runs_with_a_stand_up'))} | {o['runs_with_a_stand_up']} |",
              f"| mean trials to the 10th stand-up | {fmt(t['mean_trials_to_10th_success'])} | {fmt(o['mean_trials_to_10th_success'])} |",

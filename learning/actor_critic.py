@@ -51,6 +51,25 @@ Why not a target such as V + tau delta: delta contains the derivative estimate
 and the next target by tau J / kappa = 5 J. On the stand-up robot, whose state moves through
 several fresh units per 10 ms at first, that loop made the value diverge within 0.1 s.
 
+The linear term of chapter 4 (eq. 4.41, u = f(x) + b x + c): the lower level's actor adds a
+linear function of the state to the Gaussian network's output. The thesis initialises it "as the
+PD servo controller" toward the sub-goal; here the PD servo of eq. 3.18 stays where it is (inside
+h, run every servo tick with the freshest state) and the linear term learns what is added to it,
+starting from 0, so at the start the actor is exactly the PD servo and a learned gain is a change
+of the servo's gains (or a new gain on the pitch, which the servo has none of). The thesis gives
+no rule or rate for b and c; ours is the actor's rule (3.17) on the linear features
+phi = (angles, rate_scale x rates, 1), normalised by |phi|^2 (the normalised LMS step), so that
+its size does not depend on how far the state is from 0 or on the units of the rates:
+
+    L <- L + alpha_l delta (sigma n) phi^T / |phi|^2
+
+Why normalised: the unnormalised rule at 0.02 ran away into falls in one seed of two and was
+stable but slow at 0.002; the normalised rule's change of the output is alpha_l delta sigma n
+whatever the state. Its rate (config/train-ch4.toml): at 0.05 the linear term passed u_max
+within 60 trials and the robot fell or jumped within 0.4 s in every trial after; at 0.005 it
+stayed within 0.4 u_max over 200 trials. `alpha_l = 0` is chapter 3's actor (the linear term
+stays 0).
+
 h(x): the thesis prints h(x) = (pi/2) arctan((2/pi) x) (sec. 3.2.3), which saturates at
 +-pi^2/4 = +-2.47, so u_max would not be the maximum torque. We use
 h(x) = (2/pi) arctan((pi/2) x): slope 1 at 0 like the printed one, and saturating at +-1, so
@@ -121,6 +140,9 @@ class ActorCriticParams:
         u_max: output saturation of eq. 3.16, actuator units (24 N m).
         v1: exploration parameter V1 of sigma = sigma_s min[1, max[0, V1 - V]] (0.5, sec. 3.3.1).
         tau_n: time constant of the exploration noise, s (0.1, sec. 3.2.3).
+        alpha_l: learning rate of the linear term of eq. 4.41 per learning step (0: none; see
+            the module doc).
+        rate_scale: s, the rates' factor in the linear term's features (rad/s -> rad).
     """
 
     tau: float = 0.5
@@ -131,6 +153,8 @@ class ActorCriticParams:
     u_max: float = U_MAX_NM
     v1: float = 0.5
     tau_n: float = 0.1
+    alpha_l: float = 0.0
+    rate_scale: float = 0.1
 
     def __post_init__(self) -> None:
         if not (0.0 < self.dt < self.kappa <= self.tau):
@@ -139,9 +163,11 @@ class ActorCriticParams:
                 f"1 - dt/kappa > 0; B.10 needs kappa <= tau), got dt={self.dt}, "
                 f"kappa={self.kappa}, tau={self.tau}"
             )
-        if min(self.alpha_c, self.alpha_a) < 0.0 or not (self.u_max > 0.0 and self.tau_n > 0.0):
+        if min(self.alpha_c, self.alpha_a, self.alpha_l) < 0.0 or not (
+                self.u_max > 0.0 and self.tau_n > 0.0 and self.rate_scale > 0.0):
             raise ValueError(
-                "ActorCriticParams: expected alpha_c, alpha_a >= 0 and u_max, tau_n > 0"
+                "ActorCriticParams: expected alpha_c, alpha_a, alpha_l >= 0 and u_max, tau_n, "
+                "rate_scale > 0"
             )
 
 
@@ -234,7 +260,24 @@ class ActorCritic:
         self.params = params
         self.critic = TDCritic(params, critic_net)
         self.actor = INGnet(actor_net, n_outputs=n_outputs)
+        #: The linear term of eq. 4.41, (n_outputs, n_inputs + 1): gains on the features of
+        #: :meth:`features`, the last column the constant c. Zero for chapter 3's actor.
+        self.linear = np.zeros((n_outputs, len(actor_net.mu) + 1))
         self._noise = LowPassNoise(n_outputs, tau_n=params.tau_n, dt=params.dt)
+
+    def features(self, x: ArrayLike) -> FloatArray:
+        """phi(x) = (angles, rate_scale x rates, 1) of the linear term (eq. 4.41)."""
+        xa = np.asarray(x, dtype=np.float64)
+        n = xa.shape[0] // 2
+        phi = np.empty(xa.shape[0] + 1)
+        phi[:n] = xa[:n]
+        phi[n:-1] = self.params.rate_scale * xa[n:]
+        phi[-1] = 1.0
+        return phi
+
+    def output(self, x: ArrayLike) -> FloatArray:
+        """The actor's learned term f(x) + b x + c (3.15, 4.41), dimensionless."""
+        return self.actor.output(x) + self.linear @ self.features(x)
 
     def reset(self, x0: ArrayLike, rng: np.random.Generator) -> None:
         """Start a trial (or this module's control) at x0; the noise starts stationary."""
@@ -250,7 +293,7 @@ class ActorCritic:
         value = self.critic.value(x)
         sigma = exploration_sigma(sigma_s, self.params.v1, value)
         n = self._noise.step(rng)
-        f = self.actor.output(x)
+        f = self.output(x)
         u = self.params.u_max * h(f + sigma * n)
         return Action(u=u, f=f, noise=n, sigma=sigma, value=value)
 
@@ -271,5 +314,10 @@ class ActorCritic:
         delta = self.critic.update(x, r, x_next, terminal_value)
         exploration = action.sigma * action.noise
         self.actor.weights[:] += self.params.alpha_a * delta * np.outer(b_actor, exploration)
-        self.actor.maybe_allocate(x, action.f, error=abs(delta))
+        phi = self.features(x)
+        f_net = action.f - self.linear @ phi          # the network's part of the output
+        if self.params.alpha_l > 0.0:
+            self.linear += (self.params.alpha_l * delta / float(phi @ phi)) * np.outer(exploration, phi)
+        # an allocated unit takes the network's own output there (see the module doc)
+        self.actor.maybe_allocate(x, f_net, error=abs(delta))
         return delta

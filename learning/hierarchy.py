@@ -42,6 +42,26 @@ allocation, no new module kept); it chooses and explores as it would (Boltzmann 
 beta, the lower level's noise as its schedule says: sigma 0 for the bare controller). Its
 `trials`, `successes` and random state go on. A run-time mode, not part of the agent's state.
 
+Chapter 4's learner is the same agent with three switches (config/train-ch4.toml):
+
+- `upper = "smdp"`: the upper level is SMDP Q-learning in continuous time (sec. 4.4, 4.6): the
+  option (sub-goal) started at t and ended at t_T earns r_X^o = int_t^{t_T} e^{-(s-t)/tau_u}
+  r(s) ds (4.20) with r = 3.0 y/h (4.40, y the head's height, h = L), summed every learning
+  step, and Q(X, U) moves toward r_X^o + e^{-(t_T-t)/tau_u} max Q(X', U') (4.35, 4.36; with
+  lam = 0 exactly, lam > 0 adds Peng's traces as in chapter 3). The thesis gives no tau_u;
+  ours is `upper_tau`. A stand-up ends the last option with the value of standing on,
+  3.0 tau_u (4.19 with y = h for ever); a fall or jump with 0; the time limit, which says
+  nothing of the state's worth, bootstraps from the posture where it cut the trial.
+- `actor_critic.alpha_l > 0`: the lower level's actor has chapter 4's linear term (4.41,
+  learning.actor_critic).
+- `hold_learning = True`: the final option lasts until the task rules end the trial, not only
+  until the 10-deg ball around upright: its module goes on learning through the hold, with
+  4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
+  fall reward when it fell. Why: with the hold unlearned, the last module is taught to reach the
+  ball and never to stop there, and frozen chapter-3 controllers that reach (0, 0, 0) topple
+  over onto their back. The option's termination condition is the final goal, which is
+  standing (sec. 3.2.2), not passing upright.
+
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
 Pure numpy, no I/O; all randomness from the Generator passed in.
@@ -92,6 +112,10 @@ class HRLParams:
     use_r_sub: bool = True                                   # False: sec. 3.3.4
     revisit_subgoals: bool = False                           # see the module docstring
     total_length: float = 0.70                               # L of eq. 3.10, m
+    upper: str = "qlambda"                                   # "qlambda" (sec. 3.2.2) | "smdp" (4.4)
+    upper_tau: float = 1.0                                   # s, the SMDP discount's time constant
+    height_reward: float = 3.0                               # eq. 4.40, r = 3.0 y/h, 1/s
+    hold_learning: bool = False                              # the final option learns the hold
 
     def __post_init__(self) -> None:
         n = 2 if self.one_joint else 3
@@ -100,6 +124,10 @@ class HRLParams:
                              f"({'theta_m, theta1' if self.one_joint else 'theta_m, theta1, theta2'})")
         if self.reach not in ("ball", "cell"):
             raise ValueError(f"HRLParams reach: expected 'ball' or 'cell', got {self.reach!r}")
+        if self.upper not in ("qlambda", "smdp"):
+            raise ValueError(f"HRLParams upper: expected 'qlambda' or 'smdp', got {self.upper!r}")
+        if not self.upper_tau > 0.0:
+            raise ValueError(f"HRLParams upper_tau: expected > 0 s, got {self.upper_tau}")
 
 
 @dataclass
@@ -188,11 +216,12 @@ class HierarchicalAgent:
             limit = max(limit, self.t_final + self.params.hold_time + self.params.hold_margin)
         return limit
 
-    def _learn_from_trial(self, reward: float, upper_done: bool, stood: bool) -> None:
-        """The end of a trial for the upper level (3.3-3.6), M(T), and on a stand-up each
-        module's desired-velocity memory (sec. 3.2.3)."""
+    def _learn_from_trial(self, reward: float, upper_done: bool, stood: bool,
+                          next_cell: int | None = None, discount: float | None = None) -> None:
+        """The end of a trial for the upper level (3.3-3.6 or 4.35), M(T), and on a stand-up
+        each module's desired-velocity memory (sec. 3.2.3)."""
         if not upper_done:
-            self.q.update(self.cell, self.action, reward, None)
+            self.q.update(self.cell, self.action, reward, next_cell, discount)
         self.depth.record_trial(self.T)
         if stood:
             eta = self.params.eta
@@ -214,6 +243,8 @@ class HierarchicalAgent:
         self.achieved: list[tuple[Module, np.ndarray]] = []
         self.performance = 0.0
         self.t_last = obs.t
+        self.t_option = obs.t
+        self.option_return = 0.0
         self._active = True
         self._choose(obs)          # the lying start always has unused neighbours
         return self._act(obs)
@@ -230,6 +261,7 @@ class HierarchicalAgent:
             if not (allowed & self.grid.valid[self.cell]).any():
                 return False
         self.action = self.q.select(self.cell, beta, self.rng, allowed)
+        self.t_option, self.option_return = obs.t, 0.0
         self.goal_cell = self.grid.next_cell(self.cell, self.action)
         self.path.append(self.goal_cell)
         self.current = self.module(self.goal_cell)
@@ -239,9 +271,9 @@ class HierarchicalAgent:
     def _act(self, obs: Observation) -> ServoCommand:
         x = self.lower_state(obs)
         final = self.goal_cell == self.final_cell
-        if self.t_final is not None:
+        if self.t_final is not None and not self.params.hold_learning:
             # Upright: hold with the final module's actor, no exploration, no learning.
-            f = self.current.ac.actor.output(x)
+            f = self.current.ac.output(x)
             self._last = None
             return self._command(f)
         sigma_s = self.params.noise.sigma_s(self.trials, final)
@@ -262,41 +294,61 @@ class HierarchicalAgent:
         if not self._active:
             raise RuntimeError("HierarchicalAgent.step: no trial running (call start_trial)")
         p = self.params
-        self.performance += obs.head_height * (obs.t - self.t_last)
+        step = obs.t - self.t_last
+        self.performance += obs.head_height * step
+        if p.upper == "smdp":
+            # r_X^o of eq. 4.20 with r = 3.0 y/h (4.40), one learning step at a time
+            self.option_return += (math.exp(-(self.t_last - self.t_option) / p.upper_tau)
+                                   * p.height_reward * obs.head_height / p.total_length * step)
         self.t_last = obs.t
         if obs.outcome is not None:
             return self._end(obs, obs.outcome.value)
         if obs.t >= self.time_limit():
             return self._end(obs, "time limit")
-        if self.t_final is not None:
+        holding = self.t_final is not None
+        if holding and not p.hold_learning:
             return self._act(obs)
         x_prev, a = self._last
         x = self.lower_state(obs)
         posture = self.posture(obs)
         dist = math.dist(posture.tolist(), self.current.goal.tolist())
-        if self._reached(posture, dist):
+        if not holding and self._reached(posture, dist):
             rates = self.rates(obs)
             memory = self.current.desired_rates
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)
             r_end = 0.0 if memory is None else math.exp(
                 -float(np.sum((rates - memory) ** 2)) / (p.s_thetadot_deg_s * D) ** 2)
-            if not self.frozen:
+            final = self.goal_cell == self.final_cell
+            if not self.frozen and not (final and p.hold_learning):
                 self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
             self.achieved.append((self.current, rates.copy()))
-            if self.goal_cell == self.final_cell:
+            if final:
                 self.t_final = obs.t
+                if p.hold_learning and not self.frozen:
+                    self.last_td_error = self.current.ac.update(x_prev, a, self._r_goal(dist), x)
                 return self._act(obs)
-            reward = r_sub(SubgoalResult.SUBGOAL, obs.head_height, p.total_length) if p.use_r_sub else 0.0
             next_cell = self.grid.cell(posture)
+            if p.upper == "smdp":
+                reward, discount = self.option_return, self._option_discount(obs.t)
+            else:
+                reward = r_sub(SubgoalResult.SUBGOAL, obs.head_height, p.total_length) if p.use_r_sub else 0.0
+                discount = None
             if not self.frozen:
-                self.q.update(self.cell, self.action, reward, next_cell)
+                self.q.update(self.cell, self.action, reward, next_cell, discount)
             if not self._choose(obs):
                 return self._end(obs, "no sub-goal left", upper_done=True)
             return self._act(obs)
-        r = math.exp(-dist ** 2 / (p.s_theta_deg * D) ** 2) - 1.0          # eq. 3.19
         if not self.frozen:
-            self.last_td_error = self.current.ac.update(x_prev, a, r, x)
+            self.last_td_error = self.current.ac.update(x_prev, a, self._r_goal(dist), x)
         return self._act(obs)
+
+    def _r_goal(self, dist: float) -> float:
+        """The lower level's reward rate toward its sub-goal, eq. 3.19 (= 4.42), 1/s."""
+        return math.exp(-dist ** 2 / (self.params.s_theta_deg * D) ** 2) - 1.0
+
+    def _option_discount(self, t: float) -> float:
+        """e^{-(t_T - t)/tau_u} of eq. 4.35 for the option running since `t_option`."""
+        return math.exp(-(t - self.t_option) / self.params.upper_tau)
 
     def abort_trial(self) -> None:
         """End a trial that was interrupted (controller switched, e-stop, stop) without any
@@ -314,18 +366,33 @@ class HierarchicalAgent:
     def _end(self, obs: Observation, outcome: str, upper_done: bool = False) -> None:
         p = self.params
         stood = outcome == Outcome.STOOD.value
-        if self.t_final is not None:
+        fell = outcome in (Outcome.FELL.value, Outcome.JUMPED.value)
+        module_learning = self.t_final is None or p.hold_learning
+        if module_learning and self._last is not None and not self.frozen:
+            x_prev, a = self._last
+            if fell:
+                self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=p.fall_reward)
+            elif stood and p.hold_learning:
+                # eq. 4.43 at the final goal: the rates' match to standing still
+                rates = self.rates(obs)
+                r_end = math.exp(-float(rates @ rates) / (p.s_thetadot_deg_s * D) ** 2)
+                self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=r_end)
+        next_cell, discount = None, None
+        if p.upper == "smdp":
+            # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
+            discount = self._option_discount(obs.t)
+            reward = self.option_return + (discount * p.height_reward * p.upper_tau if stood else 0.0)
+            if outcome == "time limit":
+                next_cell = self.grid.cell(self.posture(obs))
+        elif self.t_final is not None:
             # The final goal was reached: R_sub = 1, and R_main = 1 if it stood (3.8-3.10).
             reward = (1.0 if p.use_r_sub else 0.0) + (1.0 if stood else 0.0)
         else:
-            if outcome in (Outcome.FELL.value, Outcome.JUMPED.value) and self._last is not None and not self.frozen:
-                x_prev, a = self._last
-                self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=p.fall_reward)
             reward = 0.0
         if stood:
             self.successes += 1
         if not self.frozen:
-            self._learn_from_trial(reward, upper_done, stood)
+            self._learn_from_trial(reward, upper_done, stood, next_cell, discount)
         self.record = TrialRecord(
             trial=self.trials, outcome=outcome, subgoals=self.T, achieved=len(self.achieved),
             performance=self.performance, duration=obs.t,
@@ -381,6 +448,7 @@ def agent_state(agent: HierarchicalAgent) -> tuple[dict, dict[str, np.ndarray]]:
             arrays[f"m{cell}_{net_name}_centres"] = net.centres
             arrays[f"m{cell}_{net_name}_scales"] = net.scales
             arrays[f"m{cell}_{net_name}_weights"] = net.weights.copy()
+        arrays[f"m{cell}_linear"] = m.ac.linear.copy()
         arrays[f"m{cell}_desired_rates"] = (np.full(len(agent.x_index) // 2, np.nan)
                                             if m.desired_rates is None else m.desired_rates.copy())
     return meta, arrays
@@ -408,6 +476,11 @@ def restore_agent(params: HRLParams, meta: dict, arrays: dict[str, np.ndarray]) 
                 m.ac.critic.net = net
             else:
                 m.ac.actor = net
+        linear = arrays.get(f"m{cell}_linear")      # absent in files of chapter 3's actor
+        if linear is not None:
+            if linear.shape != m.ac.linear.shape:
+                raise ValueError(f"module {cell}: linear term of shape {linear.shape}, expected {m.ac.linear.shape}")
+            m.ac.linear[:] = linear
         rates = arrays[f"m{cell}_desired_rates"]
         m.desired_rates = None if np.isnan(rates).any() else rates.copy()
     return agent

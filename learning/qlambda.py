@@ -167,18 +167,26 @@ class QLambda:
         """Draw U(T) from eq. 3.7."""
         return int(rng.choice(self.valid.shape[1], p=self.probabilities(state, beta, allowed)))
 
-    def update(self, state: int, action: int, reward: float, next_state: int | None) -> float:
+    def update(self, state: int, action: int, reward: float, next_state: int | None,
+               discount: float | None = None) -> float:
         """Apply eqs. 3.1-3.6 to one transition; ``next_state=None`` if it is terminal.
+
+        ``discount`` replaces gamma for this transition: the SMDP rule of sec. 4.4 (4.35)
+        discounts the next value by e^{-(t_T - t)/tau} over the option's duration, so each
+        transition has its own. With lam = 0 this is eq. 4.35 exactly.
 
         Returns delta' of eq. 3.4.
         """
         if not self.valid[state, action]:
             raise ValueError(f"QLambda.update: action {action} is not in A(X) of state {state}")
         p = self.params
-        target = reward + (0.0 if next_state is None else p.gamma * self.value(next_state))
+        gamma = p.gamma if discount is None else discount
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"QLambda.update: expected a discount in [0, 1], got {gamma}")
+        target = reward + (0.0 if next_state is None else gamma * self.value(next_state))
         delta = target - self.value(state)
         delta_prime = target - self.q[state, action]
-        self.e *= p.gamma * p.lam
+        self.e *= gamma * p.lam
         self.q += p.alpha * delta * self.e
         self.q[state, action] += p.alpha * delta_prime
         self.e[state, action] += 1.0

@@ -1,0 +1,157 @@
+"""Chapter 4's learner: SMDP Q-learning in continuous time (4.35, 4.40), the actor's linear term
+(4.41) and the final option learning through the hold, on hand-made observations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from standup.learning.actor_critic import ActorCritic, ActorCriticParams
+from standup.learning.episode import Observation
+from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, restore_agent
+from standup.learning.ingnet import INGnetParams
+from standup.learning.qlambda import QLambda, QLambdaParams
+from standup.learning.task import Outcome
+
+D = math.pi / 180
+
+
+def obs(t, theta_m_deg, hip_deg, knee_deg, rates=(0.0, 0.0, 0.0), head=0.0, pitch_deg=100.0, outcome=None):
+    x = np.array([pitch_deg * D, hip_deg * D, knee_deg * D, *rates])
+    return Observation(t, x, theta_m_deg * D, head, outcome)
+
+
+SMDP = HRLParams(upper="smdp", upper_tau=1.0, qlambda=QLambdaParams(lam=0.0))
+
+
+def test_discount_replaces_gamma_for_one_transition():
+    q = QLambda(QLambdaParams(lam=0.0, alpha=0.5), np.ones((2, 1), bool))
+    q.q[1, 0] = 2.0
+    q.update(0, 0, 1.0, 1, discount=0.25)
+    assert q.q[0, 0] == pytest.approx(0.5 * (1.0 + 0.25 * 2.0))
+    with pytest.raises(ValueError, match="discount"):
+        q.update(0, 0, 1.0, 1, discount=1.5)
+
+
+def test_smdp_option_return_is_the_discounted_height_reward():
+    agent = HierarchicalAgent(SMDP, np.random.default_rng(3))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    start, action = agent.cell, agent.action
+    goal = np.degrees(agent.grid.point(agent.goal_cell))
+    heads = (0.07, 0.14, 0.21)
+    expected = 0.0
+    for i, h in enumerate(heads[:-1]):
+        agent.step(obs(0.01 * (i + 1), 98.0, 6.0, 9.0, head=h))
+        expected += math.exp(-0.01 * i) * 3.0 * h / 0.70 * 0.01        # 4.20 with r = 3.0 y/h (4.40)
+    assert agent.option_return == pytest.approx(expected)
+    assert np.all(agent.q.q == 0.0)
+    agent.step(obs(0.03, goal[0], goal[1], goal[2], head=heads[-1]))   # the sub-goal: Q moves
+    expected += math.exp(-0.02) * 3.0 * heads[-1] / 0.70 * 0.01
+    # eq. 4.35 with alpha 0.1 and every Q still 0: the option's return alone
+    assert agent.q.q[start, action] == pytest.approx(0.1 * expected)
+    assert agent.T == 2 and agent.option_return == 0.0
+
+
+def test_smdp_stand_up_is_worth_standing_on_and_a_fall_nothing():
+    p = HRLParams(upper="smdp", upper_tau=0.5, qlambda=QLambdaParams(lam=0.0))
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    s, u = agent.cell, agent.action
+    agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.0, outcome=Outcome.STOOD))
+    # no height reward earned (head 0); the terminal value 3.0 tau_u discounted by e^{-0.5/0.5}
+    assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * 0.5)
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.0, outcome=Outcome.FELL))
+    assert np.all(agent.q.q == 0.0)
+
+
+def _ac(alpha_l):
+    net = INGnetParams(mu=(2.0,) * 2 + (0.5,) * 2)
+    return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l), net, net, 1)
+
+
+def test_linear_term_starts_at_zero_and_takes_the_normalised_step():
+    ac = _ac(0.1)
+    x, x_next = np.array([0.5, -1.0, 2.0, 4.0]), np.array([0.5, -1.0, 2.0, 4.0])
+    rng = np.random.default_rng(1)
+    ac.reset(x, rng)
+    a = ac.act(x, rng, sigma_s=0.3)
+    assert np.array_equal(a.f, ac.actor.output(x))          # the linear term is 0 at first
+    delta = ac.update(x, a, -0.4, x_next)
+    phi = np.array([0.5, -1.0, 0.2, 0.4, 1.0])               # rates x 0.1 s, then the constant
+    assert np.allclose(ac.features(x), phi)
+    step = 0.1 * delta * a.sigma * a.noise[0] / float(phi @ phi)
+    assert np.allclose(ac.linear[0], step * phi, rtol=1e-12, atol=0.0)
+    assert np.allclose(ac.output(x), ac.actor.output(x) + ac.linear @ phi)
+
+
+def test_no_linear_rate_keeps_chapter_3s_actor():
+    ac = _ac(0.0)
+    x = np.array([0.3, 0.1, -0.2, 0.5])
+    rng = np.random.default_rng(2)
+    ac.reset(x, rng)
+    a = ac.act(x, rng, 0.5)
+    ac.update(x, a, -0.2, x)
+    assert not ac.linear.any()
+
+
+def test_linear_term_survives_a_weight_round_trip():
+    agent = HierarchicalAgent(HRLParams(actor_critic=ActorCriticParams(alpha_l=0.05)), np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    agent.step(obs(0.01, 97.0, 2.0, 7.0, rates=(1.0, -2.0, 0.5)))
+    agent.step(obs(0.02, 96.0, -2.0, 8.0, rates=(1.0, -2.0, 0.5)))
+    agent.abort_trial()
+    m = agent.current
+    m.ac.linear[:] = np.arange(m.ac.linear.size).reshape(m.ac.linear.shape)
+    meta, arrays = agent_state(agent)
+    back = restore_agent(agent.params, meta, arrays)
+    assert np.array_equal(back.modules[agent.goal_cell].ac.linear, m.ac.linear)
+    arrays[f"m{agent.goal_cell}_linear"] = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="linear term"):
+        restore_agent(agent.params, meta, arrays)
+
+
+def _at_final(p):
+    """An agent whose current sub-goal is upright, one step before reaching it."""
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 20.0, -10.0, 5.0))
+    while agent.goal_cell != agent.final_cell:
+        agent = HierarchicalAgent(p, np.random.default_rng(agent.rng.integers(1 << 30)))
+        agent.start_trial(obs(0.0, 20.0, -10.0, 5.0))
+    agent.step(obs(0.01, 18.0, -9.0, 4.0))
+    return agent
+
+
+def test_the_final_option_learns_through_the_hold_and_a_fall_there_costs_it():
+    p = HRLParams(hold_learning=True)
+    agent = _at_final(p)
+    module = agent.current
+    agent.step(obs(0.02, 3.0, -2.0, 1.0, head=0.68))           # within 10 deg of upright
+    assert agent.t_final == pytest.approx(0.02)
+    w = module.ac.critic.net.weights.copy()
+    assert agent.step(obs(0.03, -5.0, 4.0, 1.0, head=0.68)) is not None
+    assert not np.array_equal(module.ac.critic.net.weights, w)   # 4.42 toward upright, learnt
+    w = module.ac.critic.net.weights.copy()
+    assert agent.step(obs(0.04, -50.0, 4.0, 1.0, head=0.3, outcome=Outcome.FELL)) is None
+    dw = module.ac.critic.net.weights - w
+    assert dw.min() < 0.0                                        # the fall pulled V down
+
+
+def test_without_hold_learning_the_hold_learns_nothing():
+    agent = _at_final(HRLParams())
+    module = agent.current
+    agent.step(obs(0.02, 3.0, -2.0, 1.0, head=0.68))
+    w = module.ac.critic.net.weights.copy()
+    agent.step(obs(0.03, -5.0, 4.0, 1.0, head=0.68))
+    agent.step(obs(0.04, -50.0, 4.0, 1.0, head=0.3, outcome=Outcome.FELL))
+    assert np.array_equal(module.ac.critic.net.weights, w)
+
+
+def test_bad_upper_level_is_refused():
+    with pytest.raises(ValueError, match="upper"):
+        HRLParams(upper="dqn")
+    with pytest.raises(ValueError, match="upper_tau"):
+        HRLParams(upper_tau=0.0)
