@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E7 [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -13,6 +13,9 @@ E6  sec. 4.8: chapter 4's learner (config/train-ch4.toml: SMDP Q-learning upper 
     4.40; option learning with the linear term of 4.41; the final option learning the hold) on
     the three-link robot with the thesis's 10-deg sub-goal test, 10 runs of up to 1000 trials.
     Thesis: "successfully stand-up with 747 trials" (no number of runs given).
+E7  sec. 4.9: E6 with imitation: the upper level's initial action values from the via-points of
+    the PD servo's own stand-up (config/teacher-pd.csv, made by bench/imitation.py; 10-deg fit).
+    Thesis: 242 trials, about 4x faster than E6.
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -82,6 +85,8 @@ THESIS = {
            "simulated_minutes": 56},
     "E6": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 747, "subgoals": None,
            "simulated_minutes": None},
+    "E7": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
+           "simulated_minutes": None},
     "E4": {"runs_succeeding": 0, "of_runs": 10, "runs_with_a_stand_up": 0,
            "mean_trials_to_10th_success": None, "subgoals": None, "simulated_minutes": None},
 }
@@ -101,8 +106,11 @@ def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
 def config_for(exp: str) -> traincmd.TrainConfig:
     """The TrainConfig of one experiment: train.toml's (the thesis's sec. 3.3.1 values) with the
     changes each section states (see the module doc)."""
-    if exp == "E6":
-        return traincmd.load_train_config(default_path("train-ch4.toml"))[0]
+    if exp in ("E6", "E7"):
+        cfg = traincmd.load_train_config(default_path("train-ch4.toml"))[0]
+        if exp == "E7":
+            cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher="teacher-pd.csv"))
+        return cfg
     cfg, _ = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg

@@ -41,6 +41,15 @@ PLAIN_FORMAT = "standup-plain-weights"
 
 
 @dataclass(frozen=True)
+class ImitationConfig:
+    """Imitation from via-points (sec. 4.9, learning.imitation): a teacher's stand-up whose
+    via-points give the upper level its initial action values. No teacher: no imitation."""
+
+    teacher: str = ""                     # a teacher file (learning.imitation), relative to train.toml
+    tolerance_deg: float = bounded(0.1, 90.0, default=10.0)   # the via-point fit's tolerance
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     robot: str = "robot.toml"
     trials: int = bounded(1, 100_000, default=1000)
@@ -50,6 +59,7 @@ class TrainConfig:
     agent_kind: str = choice("hierarchical", "plain", default="hierarchical")
     agent: HRLParams = field(default_factory=HRLParams)
     plain: PlainParams = field(default_factory=PlainParams)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
 
     @property
     def one_joint(self) -> bool:
@@ -129,9 +139,22 @@ def load_agent(path: Path, robot_fp: str, cfg: TrainConfig, check_params: bool) 
         raise WeightsError(f"{path}: inconsistent contents ({e})") from None
 
 
-def new_agent(cfg: TrainConfig, seed: int) -> Agent:
+def new_agent(cfg: TrainConfig, seed: int, config_dir: Path | None = None) -> Agent:
+    """A fresh agent; with a teacher (`[imitation]`), its upper level's initial action values
+    from the teacher's via-points (sec. 4.9)."""
     rng = np.random.default_rng(seed)
-    return PlainAgent(cfg.plain, rng) if cfg.agent_kind == "plain" else HierarchicalAgent(cfg.agent, rng)
+    if cfg.agent_kind == "plain":
+        return PlainAgent(cfg.plain, rng)
+    agent = HierarchicalAgent(cfg.agent, rng)
+    if cfg.imitation.teacher:
+        from standup.learning import imitation
+
+        teacher = imitation.load_teacher((config_dir or Path.cwd()) / cfg.imitation.teacher)
+        points = imitation.via_points(teacher, cfg.imitation.tolerance_deg)
+        p = cfg.agent
+        values = imitation.via_point_values(teacher, points, p.upper_tau, p.height_reward, p.total_length)
+        imitation.seed_q(agent.q.q, agent.grid, teacher, points, values)
+    return agent
 
 
 def _robot_files(job: SeedJob) -> tuple[Path, Path]:
@@ -168,7 +191,7 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
         if isinstance(agent, HierarchicalAgent):
             with_learning_params(agent, cfg.agent.actor_critic, cfg.agent.noise)
     else:
-        agent = new_agent(cfg, job.seed)
+        agent = new_agent(cfg, job.seed, job.config_path.parent)
     with trials_file.open("w") as f:
         for r in records:
             f.write(json.dumps(r) + "\n")

@@ -50,8 +50,12 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   step, and Q(X, U) moves toward r_X^o + e^{-(t_T-t)/tau_u} max Q(X', U') (4.35, 4.36; with
   lam = 0 exactly, lam > 0 adds Peng's traces as in chapter 3). The thesis gives no tau_u;
   ours is `upper_tau`. A stand-up ends the last option with the value of standing on,
-  3.0 tau_u (4.19 with y = h for ever); a fall or jump with 0; the time limit, which says
-  nothing of the state's worth, bootstraps from the posture where it cut the trial.
+  3.0 tau_u (4.19 with y = h for ever); a fall or jump with the value of lying on,
+  3.0 (y_0/h) tau_u with y_0 the head's height at the trial's start (after a fall the robot
+  lies again); the time limit, which says nothing of the state's worth, bootstraps from the
+  posture where it cut the trial. Why not 0 for a fall: lying, our robot's head is below its
+  propped foot (y < 0), so r < 0 there, and with a fall worth 0 the upper level learned to
+  end trials by falling: in 1000 trials the sub-goals achieved per trial fell from 1.4 to 0.
 - `actor_critic.alpha_l > 0`: the lower level's actor has chapter 4's linear term (4.41,
   learning.actor_critic).
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
@@ -245,6 +249,7 @@ class HierarchicalAgent:
         self.t_last = obs.t
         self.t_option = obs.t
         self.option_return = 0.0
+        self.y_start = obs.head_height
         self._active = True
         self._choose(obs)          # the lying start always has unused neighbours
         return self._act(obs)
@@ -381,7 +386,9 @@ class HierarchicalAgent:
         if p.upper == "smdp":
             # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
             discount = self._option_discount(obs.t)
-            reward = self.option_return + (discount * p.height_reward * p.upper_tau if stood else 0.0)
+            terminal = (p.height_reward if stood else
+                        p.height_reward * self.y_start / p.total_length if fell else 0.0)
+            reward = self.option_return + discount * terminal * p.upper_tau
             if outcome == "time limit":
                 next_cell = self.grid.cell(self.posture(obs))
         elif self.t_final is not None:

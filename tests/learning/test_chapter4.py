@@ -54,7 +54,7 @@ def test_smdp_option_return_is_the_discounted_height_reward():
     assert agent.T == 2 and agent.option_return == 0.0
 
 
-def test_smdp_stand_up_is_worth_standing_on_and_a_fall_nothing():
+def test_smdp_stand_up_is_worth_standing_on_and_a_fall_lying_on():
     p = HRLParams(upper="smdp", upper_tau=0.5, qlambda=QLambdaParams(lam=0.0))
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
@@ -63,9 +63,11 @@ def test_smdp_stand_up_is_worth_standing_on_and_a_fall_nothing():
     # no height reward earned (head 0); the terminal value 3.0 tau_u discounted by e^{-0.5/0.5}
     assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * 0.5)
     agent = HierarchicalAgent(p, np.random.default_rng(0))
-    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0, head=-0.05))
+    s, u = agent.cell, agent.action
     agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.0, outcome=Outcome.FELL))
-    assert np.all(agent.q.q == 0.0)
+    # a fall: lying on, 3.0 (y_0 / h) tau_u with the head 5 cm below the foot at the start
+    assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * (-0.05 / 0.70) * 0.5)
 
 
 def _ac(alpha_l):

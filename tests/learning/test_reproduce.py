@@ -22,7 +22,7 @@ def test_experiment_config_builds_and_steps(exp):
     from standup.sim_bus.learning_env import SimLearningEnv
 
     cfg = reproduce.config_for(exp)
-    agent = traincmd.new_agent(cfg, 0)
+    agent = traincmd.new_agent(cfg, 0, traincmd.default_path("train.toml").parent)
     env = SimLearningEnv(seed=0, one_joint=cfg.one_joint, learning_dt=cfg.learning_dt)
     cmd = agent.start_trial(env.reset())
     assert agent.step(env.advance(cmd)) is not None
@@ -33,6 +33,12 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.hip_range_deg == (-150.0, 0.0)
         return
     assert isinstance(agent, HierarchicalAgent)
+    if exp in ("E6", "E7"):
+        p = agent.params
+        assert (p.upper, p.hold_learning, p.qlambda.lam, p.fall_reward, p.reach_deg) == ("smdp", True, 0.0, -1.0, 10.0)
+        assert p.actor_critic.alpha_l > 0.0 and not cfg.one_joint
+        assert agent.q.q.any() == (exp == "E7")          # E7: seeded by the teacher's via-points
+        return
     if exp in ("E1", "E1cell", "E1r15", "E1r20"):
         assert agent.grid.shape == (4, 4, 2) and not cfg.one_joint
         assert agent.params.reach == ("cell" if exp == "E1cell" else "ball")
