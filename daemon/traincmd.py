@@ -36,6 +36,7 @@ from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.trainer import run_trial
 from standup.learning.weights import WeightsError, load_weights, robot_fingerprint, save_weights, write_atomic
+from standup.sim_bus.learning_env import Randomization
 
 PLAIN_FORMAT = "standup-plain-weights"
 
@@ -60,6 +61,7 @@ class TrainConfig:
     agent: HRLParams = field(default_factory=HRLParams)
     plain: PlainParams = field(default_factory=PlainParams)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    randomize: Randomization = field(default_factory=Randomization)   # each trial's robot
 
     @property
     def one_joint(self) -> bool:
@@ -196,7 +198,8 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
         for r in records:
             f.write(json.dumps(r) + "\n")
     env = SimLearningEnv(load_robot_config(toml), seed=job.seed, one_joint=cfg.one_joint,
-                         learning_dt=cfg.learning_dt, velocity_cutoff_hz=cfg.velocity_cutoff_hz)
+                         learning_dt=cfg.learning_dt, velocity_cutoff_hz=cfg.velocity_cutoff_hz,
+                         randomization=cfg.randomize if cfg.randomize != Randomization() else None)
     best = max((r["performance"] for r in records if r["outcome"] == "stood"), default=None)
     t0 = time.perf_counter()
     sim_time = 0.0

@@ -54,21 +54,26 @@ several fresh units per 10 ms at first, that loop made the value diverge within 
 The linear term of chapter 4 (eq. 4.41, u = f(x) + b x + c): the lower level's actor adds a
 linear function of the state to the Gaussian network's output. The thesis initialises it "as the
 PD servo controller" toward the sub-goal; here the PD servo of eq. 3.18 stays where it is (inside
-h, run every servo tick with the freshest state) and the linear term learns what is added to it,
-starting from 0, so at the start the actor is exactly the PD servo and a learned gain is a change
-of the servo's gains (or a new gain on the pitch, which the servo has none of). The thesis gives
-no rule or rate for b and c; ours is the actor's rule (3.17) on the linear features
-phi = (angles, rate_scale x rates, 1), normalised by |phi|^2 (the normalised LMS step), so that
-its size does not depend on how far the state is from 0 or on the units of the rates:
+h, run every servo tick with the freshest state) and the linear term L phi(x) learns what is added
+to it, starting from 0, so at the start the actor is exactly the PD servo and a learned gain is a
+change of the servo's gains, or a gain on the pitch, which the servo has none of. Features:
+phi = (angles, rate_scale x rates, 1).
 
-    L <- L + alpha_l delta (sigma n) phi^T / |phi|^2
+The thesis gives no rule or rate for b and c. Ours explores in the parameters, not the actions
+(PGPE, Sehnke et al. 2010), with the critic as baseline: each time the module takes control
+(reset) it draws z ~ N(0, I) of L's shape and drives with L + sigma_L z, sigma_L = linear_sigma
+x sigma_s (so the bare controller, sigma_s = 0, is L itself); when its option ends at a terminal
+state (sub-goal achieved, fall, stand-up) it has earned
 
-Why normalised: the unnormalised rule at 0.02 ran away into falls in one seed of two and was
-stable but slow at 0.002; the normalised rule's change of the output is alpha_l delta sigma n
-whatever the state. Its rate (config/train-ch4.toml): at 0.05 the linear term passed u_max
-within 60 trials and the robot fell or jumped within 0.4 s in every trial after; at 0.005 it
-stayed within 0.4 u_max over 200 trials. `alpha_l = 0` is chapter 3's actor (the linear term
-stays 0).
+    G = int_0^T e^{-t/tau} r(t) dt + e^{-T/tau} R_terminal        (the critic's own measure, 2.4)
+
+and L moves by alpha_l clip(G - V(x(0)), -1, 1) z. An option cut by the time limit teaches it
+nothing, as it teaches the critic nothing (sec. 3.2.3). Why not the actor's rule (3.17) on phi:
+with the per-step noise the term's credit is the TD error of 10 ms, while what a gain on the
+pitch decides (braking the rise) shows only at the option's end; measured on the three-link
+robot, that rule normalised by |phi|^2 passed u_max within 60 trials at 0.05 and made the robot
+fall or jump within 0.4 s in every trial after, and at 0.005 no sub-goal was achieved after
+trial 150 in 1000. `alpha_l = 0` is chapter 3's actor (the linear term stays 0).
 
 h(x): the thesis prints h(x) = (pi/2) arctan((2/pi) x) (sec. 3.2.3), which saturates at
 +-pi^2/4 = +-2.47, so u_max would not be the maximum torque. We use
@@ -140,8 +145,11 @@ class ActorCriticParams:
         u_max: output saturation of eq. 3.16, actuator units (24 N m).
         v1: exploration parameter V1 of sigma = sigma_s min[1, max[0, V1 - V]] (0.5, sec. 3.3.1).
         tau_n: time constant of the exploration noise, s (0.1, sec. 3.2.3).
-        alpha_l: learning rate of the linear term of eq. 4.41 per learning step (0: none; see
-            the module doc).
+        alpha_l: learning rate of the linear term of eq. 4.41 per option (0: none; see the
+            module doc).
+        linear_sigma: the linear term's exploration, in units of sigma_s (module doc).
+        linear_inputs: "all" (every angle and rate) or "pitch" (theta0 and its rate only: the
+            feedback the servo lacks; the joints' gains stay the servo's).
         rate_scale: s, the rates' factor in the linear term's features (rad/s -> rad).
     """
 
@@ -154,19 +162,23 @@ class ActorCriticParams:
     v1: float = 0.5
     tau_n: float = 0.1
     alpha_l: float = 0.0
+    linear_sigma: float = 1.0
     rate_scale: float = 0.1
+    linear_inputs: str = "all"
 
     def __post_init__(self) -> None:
+        if self.linear_inputs not in ("all", "pitch"):
+            raise ValueError(f"ActorCriticParams linear_inputs: expected 'all' or 'pitch', got {self.linear_inputs!r}")
         if not (0.0 < self.dt < self.kappa <= self.tau):
             raise ValueError(
                 "ActorCriticParams: expected 0 < dt < kappa <= tau (D.20 and D.24 need "
                 f"1 - dt/kappa > 0; B.10 needs kappa <= tau), got dt={self.dt}, "
                 f"kappa={self.kappa}, tau={self.tau}"
             )
-        if min(self.alpha_c, self.alpha_a, self.alpha_l) < 0.0 or not (
+        if min(self.alpha_c, self.alpha_a, self.alpha_l, self.linear_sigma) < 0.0 or not (
                 self.u_max > 0.0 and self.tau_n > 0.0 and self.rate_scale > 0.0):
             raise ValueError(
-                "ActorCriticParams: expected alpha_c, alpha_a, alpha_l >= 0 and u_max, tau_n, "
+                "ActorCriticParams: expected alpha_c, alpha_a, alpha_l, linear_sigma >= 0 and u_max, tau_n, "
                 "rate_scale > 0"
             )
 
@@ -262,13 +274,24 @@ class ActorCritic:
         self.actor = INGnet(actor_net, n_outputs=n_outputs)
         #: The linear term of eq. 4.41, (n_outputs, n_inputs + 1): gains on the features of
         #: :meth:`features`, the last column the constant c. Zero for chapter 3's actor.
-        self.linear = np.zeros((n_outputs, len(actor_net.mu) + 1))
+        n_features = 3 if params.linear_inputs == "pitch" else len(actor_net.mu) + 1
+        self.linear = np.zeros((n_outputs, n_features))
         self._noise = LowPassNoise(n_outputs, tau_n=params.tau_n, dt=params.dt)
+        # this option's parameter exploration z, its earnings G so far and V(x(0)) (module doc)
+        self._z = np.zeros_like(self.linear)
+        self._explore = np.zeros_like(self.linear)
+        self._linear_scale = 0.0
+        self._g = 0.0
+        self._weight = 1.0
+        self._v0 = 0.0
 
     def features(self, x: ArrayLike) -> FloatArray:
-        """phi(x) = (angles, rate_scale x rates, 1) of the linear term (eq. 4.41)."""
+        """phi(x) = (angles, rate_scale x rates, 1) of the linear term (eq. 4.41), or with
+        `linear_inputs = "pitch"` (theta0, rate_scale x theta0_dot, 1)."""
         xa = np.asarray(x, dtype=np.float64)
         n = xa.shape[0] // 2
+        if self.params.linear_inputs == "pitch":
+            return np.array((xa[0], self.params.rate_scale * xa[n], 1.0))
         phi = np.empty(xa.shape[0] + 1)
         phi[:n] = xa[:n]
         phi[n:-1] = self.params.rate_scale * xa[n:]
@@ -276,13 +299,18 @@ class ActorCritic:
         return phi
 
     def output(self, x: ArrayLike) -> FloatArray:
-        """The actor's learned term f(x) + b x + c (3.15, 4.41), dimensionless."""
+        """The actor's learned term f(x) + b x + c (3.15, 4.41), dimensionless, unexplored."""
         return self.actor.output(x) + self.linear @ self.features(x)
 
     def reset(self, x0: ArrayLike, rng: np.random.Generator) -> None:
-        """Start a trial (or this module's control) at x0; the noise starts stationary."""
+        """Start a trial (or this module's control) at x0; the noise starts stationary and the
+        linear term's exploration is drawn for this option (module doc)."""
         self.critic.reset(x0)
         self._noise.reset(rng)
+        if self.params.alpha_l > 0.0:
+            self._z = rng.standard_normal(self.linear.shape)
+        self._g, self._weight = 0.0, 1.0
+        self._v0 = self.critic.value(x0)
 
     def act(self, x: ArrayLike, rng: np.random.Generator, sigma_s: float) -> Action:
         """Choose u(t) at x(t) (3.15-3.16); the noise advances by one step dt.
@@ -293,7 +321,9 @@ class ActorCritic:
         value = self.critic.value(x)
         sigma = exploration_sigma(sigma_s, self.params.v1, value)
         n = self._noise.step(rng)
-        f = self.output(x)
+        self._linear_scale = self.params.linear_sigma * sigma_s
+        self._explore = self._linear_scale * self._z
+        f = self.actor.output(x) + (self.linear + self._explore) @ self.features(x)
         u = self.params.u_max * h(f + sigma * n)
         return Action(u=u, f=f, noise=n, sigma=sigma, value=value)
 
@@ -308,16 +338,21 @@ class ActorCritic:
         """Learn from the step x(t) --action--> x(t+dt) with reward rate r(t+dt) (D.20-D.24).
 
         ``terminal_value`` is the terminal reward of eq. 3.20 when x_next is terminal (see the
-        module doc). Returns the TD error delta(t+dt).
+        module doc); it also ends the option for the linear term. Returns the TD error
+        delta(t+dt).
         """
+        p = self.params
         b_actor = self.actor.activations(x)
+        f_net = action.f - (self.linear + self._explore) @ self.features(x)   # the network's part
         delta = self.critic.update(x, r, x_next, terminal_value)
         exploration = action.sigma * action.noise
-        self.actor.weights[:] += self.params.alpha_a * delta * np.outer(b_actor, exploration)
-        phi = self.features(x)
-        f_net = action.f - self.linear @ phi          # the network's part of the output
-        if self.params.alpha_l > 0.0:
-            self.linear += (self.params.alpha_l * delta / float(phi @ phi)) * np.outer(exploration, phi)
+        self.actor.weights[:] += p.alpha_a * delta * np.outer(b_actor, exploration)
+        if p.alpha_l > 0.0:
+            self._g += self._weight * r * p.dt
+            self._weight *= math.exp(-p.dt / p.tau)
+            if terminal_value is not None and self._linear_scale > 0.0:   # explored: credit z
+                advantage = self._g + self._weight * terminal_value - self._v0
+                self.linear += p.alpha_l * min(1.0, max(-1.0, advantage)) * self._z
         # an allocated unit takes the network's own output there (see the module doc)
         self.actor.maybe_allocate(x, f_net, error=abs(delta))
         return delta

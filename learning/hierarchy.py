@@ -66,6 +66,12 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   over onto their back. The option's termination condition is the final goal, which is
   standing (sec. 3.2.2), not passing upright.
 
+`route_deg` gives the upper level's sub-goals as a fixed sequence of postures instead of a choice
+on the grid: via-points as the sub-goals themselves (sec. 4.9 sets them as initial action values
+at the grid's nearest sub-goals; on our robot those sit 11-23 deg from the via-points, bench/
+RESULTS.md, E7). One module per posture, each achieved by the same test, the last the final
+goal (upright); the upper level learns nothing (its Q table has one action per posture).
+
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
 Pure numpy, no I/O; all randomness from the Generator passed in.
@@ -120,6 +126,7 @@ class HRLParams:
     upper_tau: float = 1.0                                   # s, the SMDP discount's time constant
     height_reward: float = 3.0                               # eq. 4.40, r = 3.0 y/h, 1/s
     hold_learning: bool = False                              # the final option learns the hold
+    route_deg: tuple[tuple[float, ...], ...] = ()            # fixed sub-goal postures (see above)
 
     def __post_init__(self) -> None:
         n = 2 if self.one_joint else 3
@@ -132,6 +139,11 @@ class HRLParams:
             raise ValueError(f"HRLParams upper: expected 'qlambda' or 'smdp', got {self.upper!r}")
         if not self.upper_tau > 0.0:
             raise ValueError(f"HRLParams upper_tau: expected > 0 s, got {self.upper_tau}")
+        if self.route_deg:
+            if any(len(r) != n for r in self.route_deg):
+                raise ValueError(f"HRLParams route_deg: every posture needs {n} angles")
+            if any(abs(v) > 1e-9 for v in self.route_deg[-1]):
+                raise ValueError("HRLParams route_deg: the last posture must be upright (all zeros)")
 
 
 @dataclass
@@ -145,6 +157,20 @@ class TrialRecord:
     performance: float           # integral of head height over the trial, m s (Fig. 3.5a)
     duration: float              # s
     path: list[tuple[float, ...]] = field(default_factory=list)   # sub-goal postures, deg
+
+
+class Route:
+    """The upper level's sub-goals as a fixed sequence (`HRLParams.route_deg`): cells 0..n-1 are
+    its postures in order, cell n the lying start; one action, "the next posture"."""
+
+    def __init__(self, points_deg: tuple[tuple[float, ...], ...]) -> None:
+        self.points = np.radians(np.array(points_deg, dtype=np.float64))
+        self.n_cells = len(points_deg) + 1
+        self.start = len(points_deg)
+        self.valid = np.ones((self.n_cells, 1), dtype=bool)
+
+    def point(self, cell: int) -> np.ndarray:
+        return self.points[cell]
 
 
 class Module:
@@ -161,10 +187,12 @@ class HierarchicalAgent:
         self.params = params
         self.rng = rng
         p = params
+        self.route = Route(p.route_deg) if p.route_deg else None
         self.grid = Grid.from_degrees(p.grid_lo_deg, p.grid_hi_deg, p.grid_step_deg)
-        self.q = QLambda(p.qlambda, self.grid.valid)
+        self.q = QLambda(p.qlambda, self.route.valid if self.route else self.grid.valid)
         self.depth = TrialDepthCounter(p.qlambda.beta_per_trial)
-        self.final_cell = self.grid.cell(np.zeros(len(p.grid_lo_deg)))
+        self.final_cell = len(p.route_deg) - 1 if self.route else self.grid.cell(np.zeros(len(p.grid_lo_deg)))
+        self.goals = self.route or self.grid          # where a sub-goal's posture is looked up
         # x = (theta0, theta1, theta2, rates) or, one joint, (theta0, theta1, rates)
         self.x_index = [0, 1, 3, 4] if p.one_joint else [0, 1, 2, 3, 4, 5]
         # the 3-link robot's lower state is the whole x: no copy by fancy indexing
@@ -201,14 +229,14 @@ class HierarchicalAgent:
         m = self.modules.get(cell)
         if m is None:
             ac = ActorCritic(self.params.actor_critic, self.net_params, self.net_params, self.n_joints)
-            m = Module(self.grid.point(cell), ac)
+            m = Module(self.goals.point(cell), ac)
             if not self.frozen:           # frozen: an untrained module for this trial only
                 self.modules[cell] = m
         return m
 
     def _reached(self, posture: np.ndarray, dist: float) -> bool:
         """Is the current sub-goal achieved (sec. 3.2.3, or its grid cell: see `reach`)?"""
-        if self.params.reach == "cell":
+        if self.params.reach == "cell" and self.route is None:
             return self.grid.cell(posture) == self.goal_cell
         return dist < self.reach
 
@@ -224,7 +252,7 @@ class HierarchicalAgent:
                           next_cell: int | None = None, discount: float | None = None) -> None:
         """The end of a trial for the upper level (3.3-3.6 or 4.35), M(T), and on a stand-up
         each module's desired-velocity memory (sec. 3.2.3)."""
-        if not upper_done:
+        if not upper_done and self.route is None:
             self.q.update(self.cell, self.action, reward, next_cell, discount)
         self.depth.record_trial(self.T)
         if stood:
@@ -255,10 +283,17 @@ class HierarchicalAgent:
         return self._act(obs)
 
     def _choose(self, obs: Observation) -> bool:
-        """Upper level: pick the next sub-goal from the current grid state (3.7); False if
-        there is none left (every neighbour already used in this trial)."""
-        self.cell = self.grid.cell(self.posture(obs))
+        """Upper level: pick the next sub-goal from the current grid state (3.7), or the route's
+        next posture; False if there is none left (every neighbour already used in this trial,
+        or the route's end)."""
         self.T += 1
+        if self.route is not None:
+            if len(self.path) == self.final_cell + 1:
+                return False
+            self.cell = self.path[-1] if self.path else self.route.start
+            self.action, self.goal_cell = 0, len(self.path)
+            return self._take_subgoal(obs)
+        self.cell = self.grid.cell(self.posture(obs))
         beta = self.depth.beta(self.T)
         allowed = None
         if not self.params.revisit_subgoals:
@@ -266,8 +301,11 @@ class HierarchicalAgent:
             if not (allowed & self.grid.valid[self.cell]).any():
                 return False
         self.action = self.q.select(self.cell, beta, self.rng, allowed)
-        self.t_option, self.option_return = obs.t, 0.0
         self.goal_cell = self.grid.next_cell(self.cell, self.action)
+        return self._take_subgoal(obs)
+
+    def _take_subgoal(self, obs: Observation) -> bool:
+        self.t_option, self.option_return = obs.t, 0.0
         self.path.append(self.goal_cell)
         self.current = self.module(self.goal_cell)
         self.current.ac.reset(self.lower_state(obs), self.rng)
@@ -332,6 +370,10 @@ class HierarchicalAgent:
                 if p.hold_learning and not self.frozen:
                     self.last_td_error = self.current.ac.update(x_prev, a, self._r_goal(dist), x)
                 return self._act(obs)
+            if self.route is not None:
+                if not self._choose(obs):
+                    return self._end(obs, "no sub-goal left", upper_done=True)
+                return self._act(obs)
             next_cell = self.grid.cell(posture)
             if p.upper == "smdp":
                 reward, discount = self.option_return, self._option_discount(obs.t)
@@ -365,7 +407,7 @@ class HierarchicalAgent:
         self.record = TrialRecord(trial=self.trials, outcome="aborted", subgoals=self.T,
                                   achieved=len(self.achieved), performance=self.performance,
                                   duration=self.t_last,
-                                  path=[tuple(round(v / D, 1) for v in self.grid.point(c)) for c in self.path])
+                                  path=[tuple(round(v / D, 1) for v in self.goals.point(c)) for c in self.path])
         self._active = False
 
     def _end(self, obs: Observation, outcome: str, upper_done: bool = False) -> None:
@@ -389,7 +431,7 @@ class HierarchicalAgent:
             terminal = (p.height_reward if stood else
                         p.height_reward * self.y_start / p.total_length if fell else 0.0)
             reward = self.option_return + discount * terminal * p.upper_tau
-            if outcome == "time limit":
+            if outcome == "time limit" and self.route is None:
                 next_cell = self.grid.cell(self.posture(obs))
         elif self.t_final is not None:
             # The final goal was reached: R_sub = 1, and R_main = 1 if it stood (3.8-3.10).
@@ -403,7 +445,7 @@ class HierarchicalAgent:
         self.record = TrialRecord(
             trial=self.trials, outcome=outcome, subgoals=self.T, achieved=len(self.achieved),
             performance=self.performance, duration=obs.t,
-            path=[tuple(round(v / D, 1) for v in self.grid.point(c)) for c in self.path])
+            path=[tuple(round(v / D, 1) for v in self.goals.point(c)) for c in self.path])
         self._active = False
         return None
 

@@ -70,6 +70,7 @@ def params_from_dict(d: dict[str, Any]) -> HRLParams:
     d["noise"] = NoiseSchedule(**d["noise"])
     for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg"):
         d[k] = tuple(d[k])
+    d["route_deg"] = tuple(tuple(r) for r in d.get("route_deg", ()))
     return HRLParams(**d)
 
 

@@ -18,6 +18,8 @@ about 4.6 deg past the limit.
 
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,13 +31,53 @@ from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 
 
+@dataclass(frozen=True)
+class Randomization:
+    """Each trial's robot drawn around the configured one, so that what is learned is not a
+    property of one body or one contact law: every link's mass (and inertia) times a factor in
+    [1 - mass, 1 + mass], each joint's viscous and Coulomb friction and the ground's Coulomb
+    coefficient uniform in their ranges. Zero widths leave the configured robot."""
+
+    mass: float = 0.0                                   # relative half-width
+    viscous: tuple[float, float] | None = None          # N m s/rad, both joints
+    coulomb: tuple[float, float] | None = None          # N m, both joints
+    friction: tuple[float, float] | None = None         # ground mu
+    sensor_latency_ticks: tuple[int, int] = (0, 0)      # inclusive range, drawn per trial
+    command_latency_ticks: tuple[int, int] = (0, 0)
+
+    def latencies(self, rng: np.random.Generator) -> tuple[int, int]:
+        (s0, s1), (c0, c1) = self.sensor_latency_ticks, self.command_latency_ticks
+        return int(rng.integers(s0, s1 + 1)), int(rng.integers(c0, c1 + 1))
+
+    def draw(self, robot: SimRobot, masses0: dict[str, float], rng: np.random.Generator) -> None:
+        changes: dict[str, object] = {}
+        if self.mass > 0.0:
+            changes["masses"] = {n: m * rng.uniform(1.0 - self.mass, 1.0 + self.mass) for n, m in masses0.items()}
+        for key, rng_range in (("viscous", self.viscous), ("coulomb", self.coulomb)):
+            if rng_range is not None:
+                changes[key] = {j: rng.uniform(*rng_range) for j in ("hip", "knee")}
+        if self.friction is not None:
+            changes["friction"] = rng.uniform(*self.friction)
+        if changes:
+            robot.set_params(**changes)
+
+
 class SimLearningEnv:
     def __init__(self, robot_config: RobotConfig | None = None, seed: int = 0, one_joint: bool = False,
                  learning_dt: float = 0.01, rules: TaskRules = TaskRules(),
                  servo_k: float = SERVO_K, servo_b: float = SERVO_B, velocity_cutoff_hz: float = 80.0,
-                 max_trial_time: float = 60.0) -> None:
+                 max_trial_time: float = 60.0, randomization: Randomization | None = None,
+                 sensor_latency_ticks: int = 0, command_latency_ticks: int = 0) -> None:
         self.cfg = robot_config or load_robot_config()
         self.robot = SimRobot(self.cfg, seed=seed)
+        self.randomization = randomization
+        self._masses0 = dict(self.robot.physics.params.masses)
+        self._rng = np.random.default_rng([seed, 0x5EED])
+        # the bus's latencies, as sim.toml's [nodes] (sensor frames carry what was measured
+        # this many ticks earlier; a command reaches the motors this many ticks late)
+        self.latency = (sensor_latency_ticks, command_latency_ticks)
+        self._samples: deque = deque()
+        self._torques: deque = deque()
         self.dt = self.robot.dt
         self.ticks = int(round(learning_dt / self.dt))
         self.learning_dt = self.ticks * self.dt
@@ -49,7 +91,12 @@ class SimLearningEnv:
         self.k_tick = 0
 
     def reset(self) -> Observation:
+        if self.randomization is not None:
+            self.randomization.draw(self.robot, self._masses0, self._rng)
+            self.latency = self.randomization.latencies(self._rng)
         self.robot.reset()
+        self._samples.clear()
+        self._torques.clear()
         if self.one_joint:
             self._settle_locked()
         self.estimator.reset()
@@ -66,6 +113,10 @@ class SimLearningEnv:
 
     def _sense(self) -> None:
         s = self.robot.sample_sensors()
+        if self.latency[0]:
+            # the sample of `latency` ticks ago (the first one until there is such)
+            self._samples.append(s)
+            s = self._samples.popleft() if len(self._samples) > self.latency[0] else self._samples[0]
         self.estimator.feed(self.k_tick, s.hip_counts, s.knee_counts, s.pitch, s.pitch_rate)
         self.k_tick += 1
 
@@ -79,6 +130,14 @@ class SimLearningEnv:
             tau_h = servo_joint_torque(gh, hip, est.hip.rate, fh, self.k, self.b, self.u_max)
             tau_k = (knee_lock_torque(knee, est.knee.rate) if self.one_joint else
                      servo_joint_torque(gk, knee, est.knee.rate, fk, self.k, self.b, self.u_max))
+        self._step(tau_h, tau_k)
+
+    def _step(self, tau_h: float, tau_k: float) -> None:
+        """One tick of the motors with the torques computed `command latency` ticks ago (zero
+        until the first arrives, as a driver that has had no command yet), then sense."""
+        if self.latency[1]:
+            self._torques.append((tau_h, tau_k))
+            tau_h, tau_k = self._torques.popleft() if len(self._torques) > self.latency[1] else (0.0, 0.0)
         self.robot.step(tau_h, tau_k)
         self._sense()
 
@@ -96,8 +155,7 @@ class SimLearningEnv:
                 tau_h += min(push, 0.0) if over > 0.0 else max(push, 0.0)
         tau_k = knee_lock_torque(knee, est.knee.rate) if self.one_joint else c.knee
         u = self.u_max
-        self.robot.step(max(-u, min(u, tau_h)), max(-u, min(u, tau_k)))
-        self._sense()
+        self._step(max(-u, min(u, tau_h)), max(-u, min(u, tau_k)))
 
     def advance(self, command: Command) -> Observation:
         c = command

@@ -75,19 +75,52 @@ def _ac(alpha_l):
     return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l), net, net, 1)
 
 
-def test_linear_term_starts_at_zero_and_takes_the_normalised_step():
+def test_linear_term_explores_per_option_and_steps_by_its_advantage():
     ac = _ac(0.1)
-    x, x_next = np.array([0.5, -1.0, 2.0, 4.0]), np.array([0.5, -1.0, 2.0, 4.0])
-    rng = np.random.default_rng(1)
-    ac.reset(x, rng)
-    a = ac.act(x, rng, sigma_s=0.3)
-    assert np.array_equal(a.f, ac.actor.output(x))          # the linear term is 0 at first
-    delta = ac.update(x, a, -0.4, x_next)
+    x = np.array([0.5, -1.0, 2.0, 4.0])
     phi = np.array([0.5, -1.0, 0.2, 0.4, 1.0])               # rates x 0.1 s, then the constant
     assert np.allclose(ac.features(x), phi)
-    step = 0.1 * delta * a.sigma * a.noise[0] / float(phi @ phi)
-    assert np.allclose(ac.linear[0], step * phi, rtol=1e-12, atol=0.0)
-    assert np.allclose(ac.output(x), ac.actor.output(x) + ac.linear @ phi)
+    rng = np.random.default_rng(1)
+    ac.reset(x, rng)
+    z = ac._z.copy()
+    assert z.shape == ac.linear.shape and np.any(z != 0.0)
+    rewards = (-0.4, -0.2, -0.1)
+    g, w = 0.0, 1.0
+    for r in rewards:
+        a = ac.act(x, rng, sigma_s=0.3)
+        # the option drives with L + sigma_L z, sigma_L = linear_sigma (1) x sigma_s
+        assert np.allclose(a.f, ac.actor.output(x) + (ac.linear + 0.3 * z) @ phi)
+        ac.update(x, a, r, x)
+        g += w * r * 0.01
+        w *= math.exp(-0.01 / 0.5)
+    assert not ac.linear.any()                                # nothing learned before the option ends
+    a = ac.act(x, rng, sigma_s=0.3)
+    ac.update(x, a, -0.1, x, terminal_value=0.8)
+    g += w * -0.1 * 0.01
+    w *= math.exp(-0.01 / 0.5)
+    advantage = g + w * 0.8 - 0.0                               # V(x(0)) of a fresh critic is 0
+    assert np.allclose(ac.linear, 0.1 * advantage * z, rtol=1e-12, atol=0.0)
+    # frozen (sigma_s 0): the bare controller is L itself, and an unexplored option credits nothing
+    before = ac.linear.copy()
+    ac.reset(x, rng)
+    a = ac.act(x, rng, sigma_s=0.0)
+    assert np.allclose(a.f, ac.output(x))
+    ac.update(x, a, -1.0, x, terminal_value=1.0)
+    assert np.array_equal(ac.linear, before)
+
+
+def test_the_linear_step_is_clipped_and_a_cut_option_teaches_nothing():
+    ac = _ac(0.1)
+    x = np.zeros(4)
+    rng = np.random.default_rng(4)
+    ac.reset(x, rng)
+    ac.update(x, ac.act(x, rng, 0.5), 0.0, x, terminal_value=-50.0)
+    assert np.allclose(ac.linear, -0.1 * ac._z)                # advantage clipped to -1
+    before = ac.linear.copy()
+    ac.reset(x, rng)
+    for _ in range(5):                                         # steps, then the time limit: no end
+        ac.update(x, ac.act(x, rng, 0.5), -1.0, x)
+    assert np.array_equal(ac.linear, before)
 
 
 def test_no_linear_rate_keeps_chapter_3s_actor():
@@ -157,3 +190,47 @@ def test_bad_upper_level_is_refused():
         HRLParams(upper="dqn")
     with pytest.raises(ValueError, match="upper_tau"):
         HRLParams(upper_tau=0.0)
+
+
+ROUTE = HRLParams(route_deg=((10.0, -140.0, 5.0), (0.0, 0.0, 0.0)))
+
+
+def test_a_route_takes_its_postures_in_order_and_learns_no_upper_level():
+    agent = HierarchicalAgent(ROUTE, np.random.default_rng(0))
+    cmd = agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    assert agent.goal_cell == 0 and (cmd.hip_goal, cmd.knee_goal) == pytest.approx((-140 * D, 5 * D))
+    agent.step(obs(0.01, 60.0, -80.0, 20.0))
+    assert agent.goal_cell == 0
+    cmd = agent.step(obs(0.02, 12.0, -136.0, 4.0, head=0.1))       # within 10 deg of the fold
+    assert agent.goal_cell == agent.final_cell == 1 and (cmd.hip_goal, cmd.knee_goal) == (0.0, 0.0)
+    assert agent.q.q.shape == (3, 1) and not agent.q.q.any()
+    agent.step(obs(0.03, 2.0, -3.0, 1.0, head=0.68, outcome=Outcome.STOOD))
+    assert agent.record.outcome == "stood" and agent.record.path == [(10.0, -140.0, 5.0), (0.0, 0.0, 0.0)]
+    assert not agent.q.q.any() and sorted(agent.modules) == [0, 1]
+
+
+def test_a_route_must_end_upright_and_match_the_robot():
+    with pytest.raises(ValueError, match="upright"):
+        HRLParams(route_deg=((10.0, -140.0, 5.0),))
+    with pytest.raises(ValueError, match="3 angles"):
+        HRLParams(route_deg=((10.0, -140.0), (0.0, 0.0, 0.0)))
+
+
+def test_pitch_inputs_give_the_linear_term_the_pitch_alone():
+    net = INGnetParams(mu=(2.0,) * 3 + (0.5,) * 3)
+    ac = ActorCritic(ActorCriticParams(alpha_l=0.1, linear_inputs="pitch"), net, net, 2)
+    x = np.array([0.3, -1.0, 0.2, 2.0, -5.0, 1.0])
+    assert ac.linear.shape == (2, 3) and np.allclose(ac.features(x), (0.3, 0.2, 1.0))
+    with pytest.raises(ValueError, match="linear_inputs"):
+        ActorCriticParams(linear_inputs="joints")
+
+
+def test_route_weights_round_trip_through_a_file(tmp_path):
+    from standup.learning.weights import load_weights, save_weights
+
+    agent = HierarchicalAgent(ROUTE, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    agent.abort_trial()
+    save_weights(tmp_path / "w.npz", agent, "fp")
+    back, _ = load_weights(tmp_path / "w.npz", "fp", ROUTE)
+    assert back.params == ROUTE and back.route is not None and back.final_cell == 1

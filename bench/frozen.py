@@ -1,0 +1,69 @@
+"""A learned controller judged where it runs: frozen, without exploration noise, through the
+daemon and the CAN path, each trial from the daemon's own reset, on more than one robot.
+
+    .venv/bin/python bench/frozen.py [--weights config/demo-weights.npz] [--trials 20] [--no-realtime]
+
+Each figure is one `standup demo --frozen --schedule none` process (the simulated robot on a
+private bus, the daemon driving it with the learner frozen and sigma = 0): the nominal robot
+(config/sim.toml) and the perturbed one of the transfer test (config/sim-real.toml) in lockstep,
+and the nominal robot in real time at 1 kHz. Runs go to bench/runs/frozen/<robot>/ (kept out of
+git); the counts go to bench/results/frozen.json:
+
+    {"weights": path, "sha256": of the file, "one_joint": bool,
+     "nominal": {"stood": n, "trials": N}, "sim_real": {...}, "realtime_nominal": {...}}
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from standup.config import default_path
+from standup.learning.weights import read_weights
+
+HERE = Path(__file__).parent
+ROBOTS = {"nominal": ("sim.toml", "lockstep"), "sim_real": ("sim-real.toml", "lockstep"),
+          "realtime_nominal": ("sim.toml", "realtime")}
+
+
+def judge(weights: Path, robot: str, trials: int) -> dict:
+    sim, timing = ROBOTS[robot]
+    out = HERE / "runs" / "frozen" / robot
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [sys.executable, "-m", "standup.daemon.cli", "demo", "--weights", str(weights), "--frozen",
+           "--schedule", "none", "--trials", str(trials), "--successes", "0", "--timing", timing,
+           "--sim-config", str(default_path(sim)), "--out", str(out)]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    res = json.loads((out / "demo.json").read_text())
+    return {"stood": res["stand_ups"], "trials": res["trials"]}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", default=str(default_path("demo-weights.npz")))
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--no-realtime", action="store_true", help="leave out the real-time run")
+    a = ap.parse_args()
+    weights = Path(a.weights).resolve()
+    header, _ = read_weights(weights)
+    res: dict = {"weights": str(weights.relative_to(HERE.parent)) if weights.is_relative_to(HERE.parent) else str(weights),
+                 "sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+                 "one_joint": bool(header["params"]["one_joint"])}
+    for robot in ROBOTS:
+        if robot == "realtime_nominal" and a.no_realtime:
+            continue
+        res[robot] = judge(weights, robot, a.trials)
+        print(f"{robot}: {res[robot]['stood']} of {res[robot]['trials']} stood", flush=True)
+    res |= {"date": dt.date.today().isoformat(), "command": "python bench/frozen.py " + " ".join(sys.argv[1:])}
+    (HERE / "results" / "frozen.json").write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
