@@ -96,6 +96,7 @@ class LearningConfig:
 
     weights: str = ""                             # loaded into the learner at start-up (relative: to this file); "": none
     sessions_dir: str = "runs/sessions"           # one directory per session; relative to the working directory
+    weights_dir: str = "runs/weights"             # cmd/load and cmd/save name files here, nowhere else (relative: to the cwd)
     trials: int = bounded(1, 100_000, default=200)              # per session (sec. 3.4: up to 200)
     stop_after_successes: int = bounded(0, 100_000, default=5)  # Fig. 3.17: ended at the 5th stand-up; 0: never
     checkpoint_every: int = bounded(1, 10_000, default=1)       # trials between checkpoints

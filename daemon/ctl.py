@@ -102,7 +102,7 @@ def payload_of(args: argparse.Namespace) -> str | dict[str, Any] | None:
             p["sequence_deg"] = parse_sequence(args.sequence)
         return p
     if c in ("load", "save"):
-        return {"path": os.path.abspath(args.path)}
+        return {"name": args.name}
     if c == "params":
         p = {k: getattr(args, k) for k in ("torque_limit", "soft_limit_deg", "hard_limit_deg", "stale_ticks")
              if getattr(args, k) is not None}
@@ -273,10 +273,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--hip-deg", type=float, help="pd_hold: hip posture (deg)")
     s.add_argument("--knee-deg", type=float, help="pd_hold: knee posture (deg)")
     s.add_argument("--sequence", help='posture_sequence: "hip,knee;..." in deg')
-    s = add("load", "load learner weights from a file on the daemon's computer")
-    s.add_argument("path")
-    s = add("save", "save the learner's weights to a file on the daemon's computer")
-    s.add_argument("path")
+    s = add("load", "load learner weights from a file in the daemon's [learning] weights_dir")
+    s.add_argument("name", help="file name, e.g. run1.npz (no directory)")
+    s = add("save", "save the learner's weights to a file in the daemon's [learning] weights_dir")
+    s.add_argument("name", help="file name, e.g. run1.npz (no directory; never replaces a file that "
+                                "is not a weights file)")
     s = add("params", "set run-time safety parameters (until the next restart or SIGHUP)")
     s.add_argument("--torque-limit", type=float, help="N m per joint")
     s.add_argument("--soft-limit-deg", type=float)

@@ -31,7 +31,7 @@ import dataclasses
 import json
 import logging
 import math
-import os
+import re
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -58,6 +58,8 @@ log = logging.getLogger("standup.daemon")
 
 PREFIX = "standup"
 MAX_PENDING = 16          # commands waiting on the control thread at once; more get "busy"
+MAX_PAYLOAD = 64 * 1024   # bytes; no command needs more
+WEIGHTS_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\.npz")
 
 
 def key_prefix(robot_id: str) -> str:
@@ -98,14 +100,21 @@ class CommandError(ValueError):
 
 
 Check = Callable[[str, Any], Any]
+MAX_ERROR = 500           # characters of an error reply; a hostile value is not echoed whole
+
+
+def brief(v: Any, n: int = 60) -> str:
+    """repr(v) cut to about n characters, for error messages that quote what they refuse."""
+    r = repr(v) if not isinstance(v, (list, dict)) or len(v) < 20 else f"<{type(v).__name__} of {len(v)}>"
+    return r if len(r) <= n else r[:n] + "..."
 
 
 def number(lo: float | None = None, hi: float | None = None) -> Check:
     def check(key: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise CommandError(f"payload key {key!r}: expected a finite number, got {v!r}")
+            raise CommandError(f"payload key {key!r}: expected a finite number, got {brief(v)}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise CommandError(f"payload key {key!r}: {v!r} is out of range [{lo}, {hi}]")
+            raise CommandError(f"payload key {key!r}: {brief(v)} is out of range [{lo}, {hi}]")
         return float(v)
     return check
 
@@ -113,28 +122,28 @@ def number(lo: float | None = None, hi: float | None = None) -> Check:
 def integer(lo: int, hi: int) -> Check:
     def check(key: str, v: Any) -> int:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise CommandError(f"payload key {key!r}: expected an integer, got {v!r}")
+            raise CommandError(f"payload key {key!r}: expected an integer, got {brief(v)}")
         if not lo <= v <= hi:
-            raise CommandError(f"payload key {key!r}: {v!r} is out of range [{lo}, {hi}]")
+            raise CommandError(f"payload key {key!r}: {brief(v)} is out of range [{lo}, {hi}]")
         return v
     return check
 
 
 def text(key: str, v: Any) -> str:
     if not isinstance(v, str) or not v:
-        raise CommandError(f"payload key {key!r}: expected a non-empty string, got {v!r}")
+        raise CommandError(f"payload key {key!r}: expected a non-empty string, got {brief(v)}")
     return v
 
 
 def sequence_deg(key: str, v: Any) -> list[tuple[float, float]]:
     """[[hip, knee], ...] in deg within the joint range -> [(hip, knee)] in rad."""
     if not isinstance(v, list) or not v or len(v) > 64:
-        raise CommandError(f"payload key {key!r}: expected a list of 1-64 [hip_deg, knee_deg] pairs, got {v!r}")
+        raise CommandError(f"payload key {key!r}: expected a list of 1-64 [hip_deg, knee_deg] pairs, got {brief(v)}")
     deg = number(-150.0, 150.0)
     out = []
     for i, pair in enumerate(v):
         if not isinstance(pair, list) or len(pair) != 2:
-            raise CommandError(f"payload key {key!r}[{i}]: expected [hip_deg, knee_deg], got {pair!r}")
+            raise CommandError(f"payload key {key!r}[{i}]: expected [hip_deg, knee_deg], got {brief(pair)}")
         out.append((math.radians(deg(f"{key}[{i}][0]", pair[0])), math.radians(deg(f"{key}[{i}][1]", pair[1]))))
     return out
 
@@ -150,12 +159,26 @@ class Schema:
         allowed = {**self.required, **self.optional}
         unknown = sorted(set(params) - set(allowed))
         if unknown:
-            raise CommandError(f"unknown payload key(s) {', '.join(map(repr, unknown))} "
+            raise CommandError(f"unknown payload key(s) {', '.join(brief(k, 40) for k in unknown[:5])} "
                                f"(allowed: {', '.join(sorted(allowed)) or 'none'})")
         missing = sorted(set(self.required) - set(params))
         if missing:
             raise CommandError(f"missing payload key(s) {', '.join(map(repr, missing))}")
         return {k: allowed[k](k, v) for k, v in params.items()}
+
+
+def payload_text(payload: Any) -> str:
+    """A query's payload (zenoh.ZBytes or None) as text; CommandError when it is larger than
+    MAX_PAYLOAD or not UTF-8."""
+    if payload is None:
+        return ""
+    data = payload.to_bytes()
+    if len(data) > MAX_PAYLOAD:
+        raise CommandError(f"payload of {len(data)} bytes is too large (at most {MAX_PAYLOAD})")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise CommandError(f"payload is not UTF-8 text (byte {e.start} is {data[e.start]:#04x})") from None
 
 
 def parse_payload(raw: str) -> dict[str, Any]:
@@ -166,14 +189,25 @@ def parse_payload(raw: str) -> dict[str, Any]:
         params = json.loads(raw)
     except json.JSONDecodeError as e:
         raise CommandError(f"payload is not JSON ({e.msg} at char {e.pos})") from None
+    except RecursionError:
+        raise CommandError("payload is nested too deeply") from None
     if not isinstance(params, dict):
         raise CommandError(f"payload must be a JSON object, got {type(params).__name__}")
     return params
 
 
+def weights_name(key: str, v: Any) -> str:
+    """A weights file's name in the configured weights directory: letters, digits, '_', '-',
+    '.', ending in .npz; no directory part, nothing hidden."""
+    if not isinstance(v, str) or not WEIGHTS_NAME.fullmatch(v) or ".." in v:
+        raise CommandError(f"payload key {key!r}: expected a file name like 'run1.npz' (letters, digits, "
+                           f"'_', '-', '.'; no directory; ending in .npz), got {brief(v)}")
+    return v
+
+
 def true(key: str, v: Any) -> bool:
     if v is not True:
-        raise CommandError(f"payload key {key!r}: expected true, got {v!r}")
+        raise CommandError(f"payload key {key!r}: expected true, got {brief(v)}")
     return v
 
 
@@ -219,8 +253,8 @@ def start_params(params: dict[str, Any]) -> dict[str, Any]:
 
 def controller_params(params: dict[str, Any]) -> dict[str, Any]:
     name = params.get("name")
-    if name not in CONTROLLER_SCHEMAS:
-        raise CommandError(f"payload key 'name': expected one of {', '.join(CONTROLLER_SCHEMAS)}, got {name!r}")
+    if not isinstance(name, str) or name not in CONTROLLER_SCHEMAS:
+        raise CommandError(f"payload key 'name': expected one of {', '.join(CONTROLLER_SCHEMAS)}, got {brief(name)}")
     rest = CONTROLLER_SCHEMAS[name].validate({k: v for k, v in params.items() if k != "name"})
     return {"name": name, **rest}
 
@@ -266,8 +300,10 @@ class Remote:
         "estop": Command(Schema(optional={"reason": text}), frozenset(State), "zero torque now, latched: FAULT"),
         "reset": Command(Schema(), frozenset({State.FAULT}), "clear a fault whose cause is gone: FAULT -> IDLE"),
         "controller": Command(None, frozenset({State.IDLE, State.ARMED}), "switch controller"),
-        "load": Command(Schema(required={"path": text}), ANY_RUNNING, "load learner weights"),
-        "save": Command(Schema(required={"path": text}), ANY_RUNNING, "save learner weights"),
+        "load": Command(Schema(required={"name": weights_name}), ANY_RUNNING,
+                        "load learner weights from the weights directory"),
+        "save": Command(Schema(required={"name": weights_name}), ANY_RUNNING,
+                        "save learner weights into the weights directory"),
         "params": Command(Schema(optional={"torque_limit": number(), "soft_limit_deg": number(),
                                            "hard_limit_deg": number(), "stale_ticks": integer(1, 1000)}),
                           ANY_RUNNING, "set run-time safety parameters"),
@@ -317,18 +353,26 @@ class Remote:
         query.reply(query.key_expr, dumps({"ok": True, "status": self.status()}))
 
     def _on_command(self, query: zenoh.Query) -> None:
-        """Runs on a Zenoh thread: validate, then e-stop at once or hand the rest to a worker."""
+        """Runs on a Zenoh thread: validate, then e-stop at once or hand the rest to a worker.
+        Every query is answered, whatever its payload: a failure of the handler itself is
+        logged and replied as an error."""
         name = str(query.key_expr).rsplit("/", 1)[-1]
         self.counts["commands"] += 1
-        raw = query.payload.to_string() if query.payload is not None else ""
         if name == "estop":
-            self._reply(query, self._estop(raw))
+            self._reply(query, self._estop(query.payload))
             return
+        try:
+            self._command(query, name)
+        except Exception as e:                       # a defect: still answered, never silent
+            log.exception("cmd/%s: unexpected error", name)
+            self._refuse(query, f"{name}: internal error ({type(e).__name__}: {e})")
+
+    def _command(self, query: zenoh.Query, name: str) -> None:
         try:
             cmd = self.COMMANDS.get(name)
             if cmd is None:
-                raise CommandError(f"unknown command {name!r} (known: {', '.join(self.COMMANDS)})")
-            params = parse_payload(raw)
+                raise CommandError(f"unknown command {name!r:.80} (known: {', '.join(self.COMMANDS)})")
+            params = parse_payload(payload_text(query.payload))
             if cmd.schema is None:
                 params = (start_params if name == "start" else controller_params)(params)
             else:
@@ -347,14 +391,16 @@ class Remote:
         fut = self.spine.submit(work)
         self._pool.submit(self._await, query, name, fut)
 
-    def _estop(self, raw: str) -> dict[str, Any]:
-        """E-stop on any payload: a malformed one is reported, never a reason not to stop."""
+    def _estop(self, payload: Any) -> dict[str, Any]:
+        """E-stop on any payload: the latch is set before the payload is looked at; a malformed
+        payload is reported, never a reason not to stop."""
+        self.spine.safety.estop()                # zero torque from the next tick, whatever follows
         k = self.spine.k
         warning = None
         try:
-            params = self.COMMANDS["estop"].schema.validate(parse_payload(raw))
-        except CommandError as e:
-            params, warning = {}, f"payload ignored: {e}"
+            params = self.COMMANDS["estop"].schema.validate(parse_payload(payload_text(payload)))
+        except Exception as e:                   # CommandError, or anything a hostile payload provokes
+            params, warning = {}, f"payload ignored: {e}"[:MAX_ERROR]
         reason = params.get("reason", "remote e-stop")
         self.spine.estop(reason)
         self.last_estop = {"tick_at_arrival": k, "time": time.time(), "reason": reason}
@@ -366,14 +412,30 @@ class Remote:
 
     def _weights(self, name: str, params: dict[str, Any]) -> dict[str, Any]:
         """Load or save the learner's weights here, on a Zenoh thread: file I/O never reaches
-        the control thread. A refused load leaves the loaded learner as it was."""
-        path = Path(params["path"]).expanduser()
-        if name == "load" and not path.is_file():
-            return {"ok": False, "error": f"load: {path}: no such file"}
-        if name == "save" and not (path.parent.is_dir() and os.access(path.parent, os.W_OK)):
-            return {"ok": False, "error": f"save: {path.parent}: not a writable directory"}
+        the control thread. Only files named in `[learning] weights_dir` are read or written;
+        save never replaces a file that is not a weights file. A refused load leaves the loaded
+        learner as it was."""
+        from standup.learning.weights import read_weights
+
+        folder = Path(self.spine.cfg.learning.weights_dir)
+        path = folder / params["name"]
         if self.learner is None:
             return {"ok": False, "error": f"{name}: not available: the daemon has no robot model for weights"}
+        if name == "load" and not (path.is_file() and not path.is_symlink()):
+            return {"ok": False, "error": f"load: {path}: no such file in the weights directory"}
+        if name == "save":
+            if path.exists() or path.is_symlink():
+                try:
+                    if path.is_symlink() or not path.is_file():
+                        raise ValueError("not a regular file")
+                    read_weights(path)
+                except (ValueError, OSError) as e:
+                    return {"ok": False, "error": f"save: {path} exists and is not a weights file: "
+                                                  f"not replaced ({e})"[:MAX_ERROR]}
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                return {"ok": False, "error": f"save: {folder}: cannot make the weights directory ({e})"}
         try:
             op = self.learner.load if name == "load" else self.learner.save
             return {"ok": True, **op(path, self.spine.controller)}
@@ -486,6 +548,9 @@ class Remote:
 
     @staticmethod
     def _reply(query: zenoh.Query, reply: dict[str, Any]) -> None:
+        error = reply.get("error")
+        if isinstance(error, str) and len(error) > MAX_ERROR:
+            reply = {**reply, "error": error[:MAX_ERROR] + "..."}
         query.reply(query.key_expr, dumps(reply))
         query.drop()                       # Zenoh sends the final reply when the query is dropped
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from standup.config import default_path
-from standup.daemon.config import TelemetryConfig, ZenohConfig
+from standup.daemon.config import LearningConfig, TelemetryConfig, ZenohConfig
 from standup.daemon.loop import Spine
 from standup.daemon.remote import Services
 from standup.drivers.bus import BusConfig, open_bus
@@ -86,6 +86,8 @@ def served(hil, tmp_path):  # noqa: F811
         robot_id = f"t{port}"
         zc = ZenohConfig(port=port, config=str(zenoh_config or default_path("zenoh.json5")))
         rrd = tmp_path / f"{robot_id}.rrd"
+        changes.setdefault("learning", LearningConfig(weights_dir=str(tmp_path / "weights"),
+                                                      sessions_dir=str(tmp_path / "sessions")))
         spine, sim = hil(robot_id=robot_id, zenoh=zc, telemetry=TelemetryConfig(enabled=telemetry, every=1), **changes)
         bus = BusLog(spine.iface.port.bus.channel_info.split()[-1])
         services = Services(spine.cfg, Path(default_path("daemon.toml")).parent, telemetry_path=rrd)

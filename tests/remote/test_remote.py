@@ -132,7 +132,8 @@ def test_estop_zero_torque_on_the_bus_within_two_ticks(served):
 
 def test_bad_payloads_and_wrong_states_are_refused_and_change_nothing(served, tmp_path):
     s = served()
-    weights = tmp_path / "w.npz"
+    (tmp_path / "weights").mkdir()
+    weights = tmp_path / "weights" / "w.npz"
     weights.write_bytes(b"")
     requests = [
         ("arm", "{not json"),
@@ -151,10 +152,10 @@ def test_bad_payloads_and_wrong_states_are_refused_and_change_nothing(served, tm
         ("params", '{"stale_ticks": 2.5}'),
         ("params", '{"soft_limit_deg": 170.0}'),                     # soft above hard
         ("fly", None),
-        ("load", json.dumps({"path": str(tmp_path / "missing.npz")})),
-        ("load", json.dumps({"path": str(weights)})),
-        ("save", json.dumps({"path": str(tmp_path / "nodir" / "w.npz")})),
-        ("save", json.dumps({"path": str(tmp_path / "w2.npz")})),
+        ("load", json.dumps({"name": "missing.npz"})),
+        ("load", json.dumps({"name": weights.name})),
+        ("save", json.dumps({"name": "nodir/w.npz"})),
+        ("save", json.dumps({"name": "w2.npz"})),
     ]
     replies = raw_client(s, requests)
     assert len(replies) == len(requests)
@@ -170,8 +171,8 @@ def test_bad_payloads_and_wrong_states_are_refused_and_change_nothing(served, tm
     assert "torque_limit" in errors[12] and "out of range" in errors[12] and "integer" in errors[13]
     assert "soft_limit_deg must be below" in errors[14] and "unknown command 'fly'" in errors[15]
     assert "no such file" in errors[16] and "not a readable weights file" in errors[17]
-    assert "not a writable directory" in errors[18] and "no learner loaded" in errors[19]
-    assert not (tmp_path / "w2.npz").exists()
+    assert "expected a file name" in errors[18] and "no learner loaded" in errors[19]
+    assert not (tmp_path / "weights" / "w2.npz").exists()
     # nothing changed
     assert s.spine.sm.state is State.IDLE and s.spine.controller.name == "damping"
     assert s.spine.safety.config.torque_limit == 24.0 and s.spine.safety.config.stale_ticks == 3
@@ -204,23 +205,65 @@ def test_load_weights_switch_to_learned_save_and_refuse_bad_files(served, tmp_pa
     toml = default_path("robot.toml")
     fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
     agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
-    good = save_weights(tmp_path / "good.npz", agent, fp, {"seed": 7})
-    other = save_weights(tmp_path / "other_robot.npz", agent, "another robot")
+    wdir = tmp_path / "weights"
+    wdir.mkdir()
+    good = save_weights(wdir / "good.npz", agent, fp, {"seed": 7})
+    other = save_weights(wdir / "other_robot.npz", agent, "another robot")
     code, r = ctl(s, "controller", "learned")
     assert code == 1 and "no learner loaded" in r["error"]
-    replies = raw_client(s, [("load", json.dumps({"path": str(good)}))])
+    replies = raw_client(s, [("load", json.dumps({"name": "good.npz"}))])
     assert replies[0]["ok"] and replies[0]["extra"] == {"seed": 7}
     # a file of another robot is refused and the loaded learner stays
-    replies = raw_client(s, [("load", json.dumps({"path": str(other)}))])
+    replies = raw_client(s, [("load", json.dumps({"name": other.name}))])
     assert not replies[0]["ok"] and "another robot model" in replies[0]["error"]
     assert s.services.remote.learner.source == str(good)
     code, r = ctl(s, "controller", "learned")
     assert code == 0 and r["controller"]["name"] == "learned"
     # while it drives the robot, weights are neither replaced nor saved
-    replies = raw_client(s, [("save", json.dumps({"path": str(tmp_path / "busy.npz")}))])
+    replies = raw_client(s, [("save", json.dumps({"name": "busy.npz"}))])
     assert not replies[0]["ok"] and "driving the robot" in replies[0]["error"]
     assert ctl(s, "controller", "damping")[0] == 0
-    replies = raw_client(s, [("save", json.dumps({"path": str(tmp_path / "saved.npz")}))])
+    replies = raw_client(s, [("save", json.dumps({"name": "saved.npz"}))])
     assert replies[0]["ok"], replies
-    meta, _ = read_weights(tmp_path / "saved.npz")
+    meta, _ = read_weights(wdir / "saved.npz")
     assert meta["robot_fingerprint"] == fp and meta["extra"] == {"from": str(good)}
+
+
+def test_save_and_load_stay_in_the_weights_directory_and_replace_only_weights(served, tmp_path):
+    import numpy as np
+
+    from standup.config import default_path
+    from standup.learning.hierarchy import HierarchicalAgent, HRLParams
+    from standup.learning.weights import read_weights, robot_fingerprint, save_weights
+    from standup.sim_bus.config import load_robot_config
+
+    s = served()
+    wdir = tmp_path / "weights"
+    wdir.mkdir()
+    toml = default_path("robot.toml")
+    fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
+    save_weights(wdir / "good.npz", HierarchicalAgent(HRLParams(), np.random.default_rng(0)), fp)
+    (wdir / "notes.npz").write_text("not weights")
+    outside = tmp_path / "outside.npz"
+    outside.write_text("outside")
+    (wdir / "link.npz").symlink_to(outside)
+    requests = [("load", json.dumps({"name": "good.npz"})),
+                ("save", json.dumps({"name": "notes.npz"})),            # an unrelated file: kept
+                ("save", json.dumps({"name": "link.npz"})),             # a link out: not followed
+                ("load", json.dumps({"name": "link.npz"})),
+                ("save", json.dumps({"name": "../outside.npz"})),
+                ("save", json.dumps({"name": str(outside)})),
+                ("save", json.dumps({"name": "plain"})),                # the extension is fixed
+                ("save", json.dumps({"path": str(tmp_path / "x.npz")})),  # the old key
+                ("save", json.dumps({"name": "new.npz"})),
+                ("save", json.dumps({"name": "new.npz"}))]             # a weights file: replaced
+    replies = raw_client(s, requests)
+    ok = [r["ok"] for r in replies]
+    assert ok == [True, False, False, False, False, False, False, False, True, True], replies
+    assert "not a weights file: not replaced" in replies[1]["error"] and "not replaced" in replies[2]["error"]
+    assert "no such file" in replies[3]["error"]
+    assert all("expected a file name" in r["error"] for r in replies[4:7])
+    assert "unknown payload key(s) 'path'" in replies[7]["error"]
+    assert (wdir / "notes.npz").read_text() == "not weights" and outside.read_text() == "outside"
+    assert read_weights(wdir / "new.npz")[0]["robot_fingerprint"] == fp
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".npz") == ["outside.npz"]

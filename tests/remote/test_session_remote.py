@@ -18,7 +18,8 @@ from tests.remote.test_remote import raw_client
 
 
 def test_learning_start_payloads_and_a_session_stopped_cleanly(served, tmp_path):
-    s = served(telemetry=False, learning=LearningConfig(sessions_dir=str(tmp_path / "sessions"), rest_time=0.3))
+    s = served(telemetry=False, learning=LearningConfig(sessions_dir=str(tmp_path / "sessions"), rest_time=0.3,
+                                                              weights_dir=str(tmp_path)))
     toml = default_path("robot.toml")
     fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
     weights = save_weights(tmp_path / "w.npz", HierarchicalAgent(HRLParams(), np.random.default_rng(0)), fp)
@@ -34,12 +35,12 @@ def test_learning_start_payloads_and_a_session_stopped_cleanly(served, tmp_path)
     for (p, why), r in zip(bad, replies):
         assert not r["ok"] and why in r["error"], (p, r)
     assert s.spine.sm.state is State.ARMED and not (tmp_path / "sessions").exists()     # nothing changed
-    [r] = raw_client(s, [("load", json.dumps({"path": str(weights)}))])
+    [r] = raw_client(s, [("load", json.dumps({"name": weights.name}))])
     assert r["ok"], r
     code, r = ctl(s, "start", "--learning", "--trials", "3")
     assert code == 0 and r["state"] == "RESETTING" and r["session"]["trials_max"] == 3, r
     s.wait(lambda: s.spine.sm.state is State.RUNNING)
-    code, r = ctl(s, "save", str(tmp_path / "busy.npz"))            # the session holds the learner
+    code, r = ctl(s, "save", "busy.npz")                             # the session holds the learner
     assert code == 1 and "driving the robot" in r["error"]
     code, r = ctl(s, "stop")
     assert code == 0 and r["state"] == "ARMED" and r["result"]["outcome"] == "aborted", r
