@@ -196,6 +196,10 @@ def main() -> int:
         if not a.summary_only:
             traincmd.train_seeds(cfg, traincmd.default_path("train.toml"), out, seeds, a.workers)
         res = summarise(exp, out, seeds, cfg.stop_after_successes or 10, cfg.trials)
+        records = {s: [json.loads(line) for line in (out / f"seed_{s}" / "trials.jsonl").read_text().splitlines()]
+                   for s in seeds if (out / f"seed_{s}" / "trials.jsonl").exists()}
+        traincmd.plot_learning_curves(HERE / "results", records, cfg.stop_after_successes or 10,
+                                      name=f"{exp}_learning_curve.png")
         path = HERE / "results" / f"{exp}.json"
         path.write_text(json.dumps(res, indent=1) + "\n")
         print(f"{exp}:")

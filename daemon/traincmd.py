@@ -254,30 +254,49 @@ class _Progress:
         self.q.put(("progress", *item))
 
 
-def plot_learning_curves(out: Path, records: dict[int, list[dict[str, Any]]], needed: int) -> Path:
+def _binned(rows: list[dict[str, Any]], key: Any, width: int) -> list[float]:
+    """Mean of key(row) over each `width` trials of one run."""
+    return [float(np.mean([key(r) for r in rows[i:i + width]])) for i in range(0, len(rows), width)]
+
+
+def plot_learning_curves(out: Path, records: dict[int, list[dict[str, Any]]], needed: int,
+                         name: str = "learning_curve.png", width: int = 50) -> Path:
+    """Fig. 3.5 for several seeds, readable: per `width` trials, the mean over the runs still
+    going (line) with the band between their quartiles, each run thin; stand-up rate,
+    head-height index, sub-goals per trial. A circle marks a run's `needed`th stand-up."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    for seed, rows in sorted(records.items()):
-        trials = [r["trial"] for r in rows]
-        ax1.plot(trials, [r["performance"] for r in rows], lw=0.6, label=f"seed {seed}")
-        sub = [r["subgoals"] for r in rows]
-        bins = [np.mean(sub[i:i + 50]) for i in range(0, len(sub), 50)]
-        ax2.plot([i + 25 for i in range(0, len(sub), 50)], bins, marker=".", lw=0.8)
+    panels = (("stand-ups per trial", lambda r: r["outcome"] == "stood"),
+              ("performance: integral of head height (m s)", lambda r: r["performance"]),
+              ("sub-goals per trial", lambda r: r["subgoals"]))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 8.5), sharex=True)
+    for ax, (label, key) in zip(axes, panels):
+        runs = [_binned(rows, key, width) for _, rows in sorted(records.items()) if rows]
+        if not runs:
+            continue
+        n = max(len(r) for r in runs)
+        x = np.arange(n) * width + width / 2
+        for r in runs:
+            ax.plot(x[:len(r)], r, lw=0.5, color="0.6", alpha=0.7)
+        cols = [[r[i] for r in runs if i < len(r)] for i in range(n)]
+        mean = np.array([np.mean(c) for c in cols])
+        lo, hi = (np.array([np.percentile(c, q) for c in cols]) for q in (25, 75))
+        ax.fill_between(x, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="quartiles of the runs")
+        ax.plot(x, mean, color="tab:blue", lw=2, label=f"mean of the runs ({len(runs)})")
+        ax.set_ylabel(label, fontsize=9)
+    for rows in records.values():
         hit = next((r for r in rows if r.get("successes") == needed), None)
         if hit is not None:
-            ax1.plot(hit["trial"], hit["performance"], "o", mfc="none", mec="k", ms=8)
-    ax1.set_ylabel("performance: integral of head height (m s)")
-    ax1.set_title(f"Learning to stand up (circles: {needed}th stand-up)")
-    ax2.set_ylabel("sub-goals per trial (mean of 50)")
-    ax2.set_xlabel("trial")
-    if len(records) <= 10:
-        ax1.legend(fontsize=7, ncol=2)
+            axes[0].plot(hit["trial"], 1.0, "o", mfc="none", mec="k", ms=7)
+    axes[0].set_title(f"Learning to stand up: {len(records)} runs, {width}-trial bins "
+                      f"(circles: a run's {needed}th stand-up)", fontsize=10)
+    axes[0].legend(fontsize=8, loc="upper left")
+    axes[-1].set_xlabel("trial")
     fig.tight_layout()
-    path = out / "learning_curve.png"
+    path = out / name
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
