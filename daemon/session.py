@@ -316,6 +316,7 @@ class Prepared:
     header: dict | None = None               # its header
     rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)   # trials.jsonl so far
     runs: list[dict[str, Any]] = dataclasses.field(default_factory=list)   # session.json's runs so far
+    trials_max: int | None = None            # the trials the resumed session was asked for
 
 
 def prepare_session(store: LearnerStore, cfg: LearningConfig, resume: str | None = None) -> Prepared:
@@ -351,8 +352,10 @@ def prepare_session(store: LearnerStore, cfg: LearningConfig, resume: str | None
     src = directory / "source.json"
     source = json.loads(src.read_text()) if src.exists() else {}
     sess = directory / "session.json"
-    runs = json.loads(sess.read_text()).get("runs", []) if sess.exists() else []
-    return Prepared(directory, learned, source, ckpt, header, rows, runs)
+    meta = json.loads(sess.read_text()) if sess.exists() else {}
+    asked = meta.get("trials_max")
+    return Prepared(directory, learned, source, ckpt, header, rows, meta.get("runs", []),
+                    asked if isinstance(asked, int) and not isinstance(asked, bool) and asked > 0 else None)
 
 
 class LearningSession:
@@ -370,7 +373,8 @@ class LearningSession:
         self.directory = prepared.directory
         self.learned = prepared.learned
         self.agent = prepared.learned.agent
-        self.max_trials = trials if trials is not None else cfg.trials
+        # a resumed session keeps the trial count it was started with unless told another
+        self.max_trials = trials if trials is not None else (prepared.trials_max or cfg.trials)
         self.recording = recording
         self.rows = list(prepared.rows)
         self.successes_needed = cfg.stop_after_successes

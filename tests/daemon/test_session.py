@@ -274,3 +274,24 @@ def test_an_estop_mid_trial_ends_the_session_with_a_checkpoint_it_resumes_from(h
     resumed = agent_state(again.learned.agent)[1]
     assert again.learned.agent.trials == 2 and len(again.rows) == 2
     assert all(np.array_equal(arrays[k], resumed[k], equal_nan=True) for k in arrays)
+
+
+def test_a_resumed_session_keeps_the_trial_count_it_was_asked_for(hil, tmp_path):
+    spine, sim = hil()
+    ready(spine)
+    store, source = weights_file(tmp_path)
+    store.load(source, spine.controller)
+    runner = SessionRunner(spine)
+    spine.on_tick.append(runner.on_tick)
+    cfg = LearningConfig(sessions_dir=str(tmp_path / "sessions"), rest_time=0.3)
+    session = LearningSession(prepare_session(store, cfg), store, cfg, trials=500)
+    request(spine, spine.arm)
+    request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
+    run_ticks(spine, 20_000, until=lambda s: s.state is State.RUNNING and session.agent.trials == 1)
+    spine.estop("test")
+    run_ticks(spine, 3)
+    assert session.writer.join(10.0)
+    again = prepare_session(store, cfg, "latest")
+    assert again.trials_max == 500 and cfg.trials == 200
+    assert LearningSession(again, store, cfg).max_trials == 500              # not the default 200
+    assert LearningSession(again, store, cfg, trials=9).max_trials == 9      # unless told another
