@@ -59,21 +59,24 @@ to it, starting from 0, so at the start the actor is exactly the PD servo and a 
 change of the servo's gains, or a gain on the pitch, which the servo has none of. Features:
 phi = (angles, rate_scale x rates, 1).
 
-The thesis gives no rule or rate for b and c. Ours explores in the parameters, not the actions
-(PGPE, Sehnke et al. 2010), with the critic as baseline: each time the module takes control
-(reset) it draws z ~ N(0, I) of L's shape and drives with L + sigma_L z, sigma_L = linear_sigma
-x sigma_s (so the bare controller, sigma_s = 0, is L itself); when its option ends at a terminal
-state (sub-goal achieved, fall, stand-up) it has earned
+The thesis gives no rule or rate for b and c. Ours explores in the parameters, not the actions,
+with symmetric sampling (PGPE, Sehnke et al. 2010): each pair of times the module takes control
+it draws z ~ N(0, I) of L's shape and drives once with L + sigma_L z and once with L - sigma_L z,
+sigma_L = linear_sigma x sigma_s (so the bare controller, sigma_s = 0, is L itself); each option
+that ends at a terminal state (sub-goal achieved, fall, stand-up) has earned
 
     G = int_0^T e^{-t/tau} r(t) dt + e^{-T/tau} R_terminal        (the critic's own measure, 2.4)
 
-and L moves by alpha_l clip(G - V(x(0)), -1, 1) z. An option cut by the time limit teaches it
-nothing, as it teaches the critic nothing (sec. 3.2.3). Why not the actor's rule (3.17) on phi:
-with the per-step noise the term's credit is the TD error of 10 ms, while what a gain on the
-pitch decides (braking the rise) shows only at the option's end; measured on the three-link
-robot, that rule normalised by |phi|^2 passed u_max within 60 trials at 0.05 and made the robot
-fall or jump within 0.4 s in every trial after, and at 0.005 no sub-goal was achieved after
-trial 150 in 1000. `alpha_l = 0` is chapter 3's actor (the linear term stays 0).
+and after the pair L moves by alpha_l clip((G+ - G-)/2, -1, 1) z. An option cut by the time
+limit teaches it nothing, as it teaches the critic nothing (sec. 3.2.3), and starts a new pair.
+Why symmetric: the difference of the two needs no baseline; with the critic's V(x(0)) as the
+baseline (a single sample per option) the gains wandered with the critic's early errors. Why not
+the actor's rule (3.17) on phi: with the per-step noise the term's credit is the TD error of
+10 ms, while what a gain on the pitch decides (braking the rise) shows only at the option's end;
+measured on the three-link robot, that rule normalised by |phi|^2 passed u_max within 60 trials
+at 0.05 and made the robot fall or jump within 0.4 s in every trial after, and at 0.005 no
+sub-goal was achieved after trial 150 in 1000. Neither parameter rule has yet learned gains that
+stand both test robots up (bench/RESULTS.md, E6). `alpha_l = 0` is chapter 3's actor (the linear term stays 0).
 
 h(x): the thesis prints h(x) = (pi/2) arctan((2/pi) x) (sec. 3.2.3), which saturates at
 +-pi^2/4 = +-2.47, so u_max would not be the maximum torque. We use
@@ -281,9 +284,11 @@ class ActorCritic:
         self._z = np.zeros_like(self.linear)
         self._explore = np.zeros_like(self.linear)
         self._linear_scale = 0.0
+        self._sign = 1.0                  # this option's half of the pair
+        self._g_plus: float | None = None  # G of the pair's first half
+        self._open = False                # an option running that has not reached a terminal state
         self._g = 0.0
         self._weight = 1.0
-        self._v0 = 0.0
 
     def features(self, x: ArrayLike) -> FloatArray:
         """phi(x) = (angles, rate_scale x rates, 1) of the linear term (eq. 4.41), or with
@@ -308,9 +313,13 @@ class ActorCritic:
         self.critic.reset(x0)
         self._noise.reset(rng)
         if self.params.alpha_l > 0.0:
-            self._z = rng.standard_normal(self.linear.shape)
+            if self._open or self._g_plus is None:      # a new pair (the last one was cut, or done)
+                self._sign, self._g_plus = 1.0, None
+                self._z = rng.standard_normal(self.linear.shape)
+            else:
+                self._sign = -1.0
+        self._open = True
         self._g, self._weight = 0.0, 1.0
-        self._v0 = self.critic.value(x0)
 
     def act(self, x: ArrayLike, rng: np.random.Generator, sigma_s: float) -> Action:
         """Choose u(t) at x(t) (3.15-3.16); the noise advances by one step dt.
@@ -322,7 +331,7 @@ class ActorCritic:
         sigma = exploration_sigma(sigma_s, self.params.v1, value)
         n = self._noise.step(rng)
         self._linear_scale = self.params.linear_sigma * sigma_s
-        self._explore = self._linear_scale * self._z
+        self._explore = (self._sign * self._linear_scale) * self._z
         f = self.actor.output(x) + (self.linear + self._explore) @ self.features(x)
         u = self.params.u_max * h(f + sigma * n)
         return Action(u=u, f=f, noise=n, sigma=sigma, value=value)
@@ -350,9 +359,17 @@ class ActorCritic:
         if p.alpha_l > 0.0:
             self._g += self._weight * r * p.dt
             self._weight *= math.exp(-p.dt / p.tau)
-            if terminal_value is not None and self._linear_scale > 0.0:   # explored: credit z
-                advantage = self._g + self._weight * terminal_value - self._v0
-                self.linear += p.alpha_l * min(1.0, max(-1.0, advantage)) * self._z
+            if terminal_value is not None:
+                self._open = False
+                g = self._g + self._weight * terminal_value
+                if self._linear_scale <= 0.0:              # not explored: nothing to credit
+                    self._g_plus = None
+                elif self._sign > 0.0:
+                    self._g_plus = g
+                else:
+                    step = min(1.0, max(-1.0, 0.5 * (self._g_plus - g)))
+                    self.linear += p.alpha_l * step * self._z
+                    self._g_plus = None
         # an allocated unit takes the network's own output there (see the module doc)
         self.actor.maybe_allocate(x, f_net, error=abs(delta))
         return delta

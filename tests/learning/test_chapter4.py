@@ -75,7 +75,22 @@ def _ac(alpha_l):
     return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l), net, net, 1)
 
 
-def test_linear_term_explores_per_option_and_steps_by_its_advantage():
+def _option(ac, x, rng, rewards, terminal, sigma_s=0.3):
+    """One option: act and learn per reward, the last step terminal; returns (G, the
+    perturbation driven with)."""
+    g, w = 0.0, 1.0
+    explore = None
+    for i, r in enumerate(rewards):
+        a = ac.act(x, rng, sigma_s)
+        explore = ac._explore.copy()
+        last = i == len(rewards) - 1
+        ac.update(x, a, r, x, terminal_value=terminal if last else None)
+        g += w * r * 0.01
+        w *= math.exp(-0.01 / 0.5)
+    return g + w * terminal, explore
+
+
+def test_linear_term_explores_in_symmetric_pairs_and_steps_by_their_difference():
     ac = _ac(0.1)
     x = np.array([0.5, -1.0, 2.0, 4.0])
     phi = np.array([0.5, -1.0, 0.2, 0.4, 1.0])               # rates x 0.1 s, then the constant
@@ -83,29 +98,26 @@ def test_linear_term_explores_per_option_and_steps_by_its_advantage():
     rng = np.random.default_rng(1)
     ac.reset(x, rng)
     z = ac._z.copy()
-    assert z.shape == ac.linear.shape and np.any(z != 0.0)
-    rewards = (-0.4, -0.2, -0.1)
-    g, w = 0.0, 1.0
-    for r in rewards:
-        a = ac.act(x, rng, sigma_s=0.3)
-        # the option drives with L + sigma_L z, sigma_L = linear_sigma (1) x sigma_s
-        assert np.allclose(a.f, ac.actor.output(x) + (ac.linear + 0.3 * z) @ phi)
-        ac.update(x, a, r, x)
-        g += w * r * 0.01
-        w *= math.exp(-0.01 / 0.5)
-    assert not ac.linear.any()                                # nothing learned before the option ends
     a = ac.act(x, rng, sigma_s=0.3)
-    ac.update(x, a, -0.1, x, terminal_value=0.8)
-    g += w * -0.1 * 0.01
-    w *= math.exp(-0.01 / 0.5)
-    advantage = g + w * 0.8 - 0.0                               # V(x(0)) of a fresh critic is 0
-    assert np.allclose(ac.linear, 0.1 * advantage * z, rtol=1e-12, atol=0.0)
+    # the option drives with L + sigma_L z, sigma_L = linear_sigma (1) x sigma_s
+    assert np.allclose(a.f, ac.actor.output(x) + (ac.linear + 0.3 * z) @ phi)
+    ac.reset(x, rng)                                          # the first was cut: a new pair
+    z = ac._z.copy()
+    g_plus, e_plus = _option(ac, x, rng, (-0.4, -0.2, -0.1), 0.8)
+    assert np.allclose(e_plus, 0.3 * z) and not ac.linear.any()   # nothing learned after half a pair
+    ac.reset(x, rng)
+    assert np.array_equal(ac._z, z)                           # the same z, the other sign
+    g_minus, e_minus = _option(ac, x, rng, (-0.1, -0.1), -1.0)
+    assert np.allclose(e_minus, -0.3 * z)
+    assert np.allclose(ac.linear, 0.1 * 0.5 * (g_plus - g_minus) * z, rtol=1e-12, atol=0.0)
     # frozen (sigma_s 0): the bare controller is L itself, and an unexplored option credits nothing
     before = ac.linear.copy()
     ac.reset(x, rng)
     a = ac.act(x, rng, sigma_s=0.0)
     assert np.allclose(a.f, ac.output(x))
     ac.update(x, a, -1.0, x, terminal_value=1.0)
+    ac.reset(x, rng)
+    _option(ac, x, rng, (0.0,), -1.0)
     assert np.array_equal(ac.linear, before)
 
 
@@ -114,12 +126,18 @@ def test_the_linear_step_is_clipped_and_a_cut_option_teaches_nothing():
     x = np.zeros(4)
     rng = np.random.default_rng(4)
     ac.reset(x, rng)
-    ac.update(x, ac.act(x, rng, 0.5), 0.0, x, terminal_value=-50.0)
-    assert np.allclose(ac.linear, -0.1 * ac._z)                # advantage clipped to -1
+    _option(ac, x, rng, (0.0,), 50.0)
+    ac.reset(x, rng)
+    _option(ac, x, rng, (0.0,), -50.0)
+    assert np.allclose(ac.linear, 0.1 * ac._z)                 # (G+ - G-)/2 clipped to 1
     before = ac.linear.copy()
     ac.reset(x, rng)
-    for _ in range(5):                                         # steps, then the time limit: no end
+    _option(ac, x, rng, (0.0,), 1.0)                           # a first half ...
+    ac.reset(x, rng)
+    for _ in range(5):                                         # ... then a second cut by the time limit
         ac.update(x, ac.act(x, rng, 0.5), -1.0, x)
+    ac.reset(x, rng)
+    _option(ac, x, rng, (0.0,), -1.0)                          # a new pair's first half
     assert np.array_equal(ac.linear, before)
 
 
