@@ -121,6 +121,17 @@ class LearningConfig:
 
 
 @dataclass(frozen=True)
+class PlausibilityConfig:
+    """What the robot's sensors can physically report (drivers/devices.py): a reading implying
+    more is refused and counted, as is a rolling counter that skips more than
+    `max_counter_delta` (frames lost between: fewer are only counted)."""
+
+    max_joint_speed_deg_s: float = bounded(10.0, 100_000.0, default=2300.0)   # 40 rad/s
+    max_pitch_rate_deg_s: float = bounded(10.0, 100_000.0, default=1700.0)    # 30 rad/s
+    max_counter_delta: int = bounded(1, 7, default=3)
+
+
+@dataclass(frozen=True)
 class DaemonConfig:
     robot_id: str = "standup"
     robot: str = "robot.toml"                     # relative to this file
@@ -129,6 +140,7 @@ class DaemonConfig:
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     systemd: SystemdConfig = field(default_factory=SystemdConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)

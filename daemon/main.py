@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import logging
+import math
 import os
 import signal
 import threading
@@ -111,8 +112,11 @@ def run_daemon(prep: Prepared, stop: threading.Event | None = None, spine_ready=
     bus = open_bus(cfg.bus)
     deadline = (cfg.loop.lockstep_deadline if cfg.loop.timing == "lockstep"
                 else cfg.loop.sensor_deadline_us * 1e-6)
-    iface = RobotInterface(bus, InterfaceConfig(counts_per_rev=prep.counts_per_rev, dt=cfg.loop.dt,
-                                                deadline=deadline), local=local)
+    pl = cfg.plausibility
+    iface = RobotInterface(bus, InterfaceConfig(counts_per_rev=prep.counts_per_rev, dt=cfg.loop.dt, deadline=deadline,
+                                                max_joint_speed=math.radians(pl.max_joint_speed_deg_s),
+                                                max_pitch_rate=math.radians(pl.max_pitch_rate_deg_s),
+                                                max_counter_delta=pl.max_counter_delta), local=local)
     spine = Spine(cfg, iface, prep.counts_per_rev, notifier)
     in_main = threading.current_thread() is threading.main_thread()
     previous = {}

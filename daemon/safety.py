@@ -5,7 +5,9 @@ Each tick, in this order:
    - a sensor without a valid frame for `stale_ticks` consecutive ticks (missing, late, bad
      CRC, counter faults: whatever the devices refused);
    - a joint beyond the hard limit (the encoders disagree with the mechanics, or a stop broke);
-   - a fault reported by the motor driver;
+   - a fault reported by the motor driver (two status frames in a row);
+   - a bus conflict: two different frames of one device for one SYNC (a second node on its
+     id, or spoofing: the bus is not authenticated, and which of the two is true is unknown);
    - a controller output that is not a number while the motors are driven;
    - the e-stop (latched here too, so a command racing it cannot re-enable the motors);
 2. soft joint limits: past `soft_limit`, torque driving the joint further out is removed;
@@ -28,7 +30,9 @@ class SafetyConfig:
     torque_limit: float = bounded(0.0, 24.0, lo_open=True, default=24.0)       # N m
     soft_limit_deg: float = bounded(0.0, 180.0, default=145.0)
     hard_limit_deg: float = bounded(0.0, 180.0, default=155.0)
-    stale_ticks: int = bounded(1, 1000, default=3)
+    # 5, not 3: with 1 % independent loss per sensor, 3 lost in a row come once in 10^6 ticks per
+    # sensor (a trip every 6 minutes on a bus that only loses frames); 5 once in 10^10.
+    stale_ticks: int = bounded(1, 1000, default=5)
 
     def validate(self) -> None:
         if self.soft_limit_deg >= self.hard_limit_deg:
@@ -71,6 +75,8 @@ class Safety:
         for name, angle in (("hip", r.hip.angle), ("knee", r.knee.angle)):
             if abs(angle) > self.hard:
                 return f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit"
+        if r.conflict is not None:
+            return f"bus conflict this tick: {r.conflict}"
         if r.driver.valid and r.driver.faults:
             return f"motor driver fault: {r.driver.faults!r}"
         return None
@@ -91,6 +97,8 @@ class Safety:
                 m[name] = 0 if valid else m[name] + 1
                 if m[name] >= n:
                     return f"{name} stale: no valid frame for {m[name]} ticks (limit {n})"
+        if r.conflict is not None:
+            return f"bus conflict: {r.conflict}"
         hard = self.hard
         if abs(r.hip.angle) > hard or abs(r.knee.angle) > hard:   # NaN compares False: no reading yet
             for name, angle in (("hip", r.hip.angle), ("knee", r.knee.angle)):

@@ -1,11 +1,18 @@
 """The robot's devices as the controller sees them, and the per-tick hardware interface.
 
 Encoder, Inclinometer and MotorDriver turn received frames into typed readings (SI units) and
-commands into frames. Each checks every frame it receives, in this order: length and CRC
-(a frame failing either leaves its counter unknown, so the sequence restarts at the next
-frame), rolling counter (repeat, jump), value range (DBC range, then the device's physical
-range), staleness (answers an older SYNC than this tick's). A frame failing a check is dropped
-and counted in the device's `DeviceStats`; only accepted frames change a reading.
+commands into frames. Each checks every frame it receives, in this order: length and CRC,
+staleness (answers another SYNC than this tick's), conflict (a second, different frame for a
+SYNC whose frame was already accepted: a second node on the id, or spoofing), value range (DBC
+range, then the device's physical range) and plausibility (a value the robot cannot have
+reached since the last accepted one: a joint faster than `max_joint_speed`, a pitch rate above
+`max_pitch_rate`; such a jump is believed only when the next frame confirms it), then the
+rolling counter (protocol.CounterCheck: it must continue the stream,
+lost frames within a window allowed). A frame failing a check is dropped and counted in the
+device's `DeviceStats` and moves no counter; only accepted frames change a reading. So one
+frame passing its CRC by chance changes nothing unless its counter continues the stream and
+its value is plausible, and the motor driver's fault bits are believed once two status frames
+in a row report them.
 
 `RobotInterface` runs one tick: SYNC out, that tick's sensor frames in (until all arrived or the
 deadline passed), one `Readings` back; `send_command` sends the torque frame answering it. It
@@ -14,6 +21,7 @@ states facts and counts; what to do about a missing or faulted device is the cal
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from copy import copy
@@ -30,6 +38,8 @@ from standup.drivers.protocol import (COUNTER_MODULO, HEARTBEAT_IDS, SYNC_MODULO
                                       TorqueCommand)
 
 TWO_PI = 2.0 * math.pi
+#: Ticks within which a second bus conflict is taken as evidence (RobotInterface.tick).
+CONFLICT_WINDOW = 100
 
 
 @dataclass
@@ -40,10 +50,13 @@ class DeviceStats:
     accepted: int = 0
     length: int = 0          # dropped: DLC not the DBC's
     crc: int = 0             # dropped: CRC-8 mismatch
-    counter_jump: int = 0    # dropped: rolling counter skipped
+    counter_jump: int = 0    # dropped: rolling counter jumped past the window
     counter_repeat: int = 0  # dropped: rolling counter repeated (duplicate)
     out_of_range: int = 0    # dropped: a value outside its range
-    stale: int = 0           # dropped: answers an older SYNC
+    implausible: int = 0     # dropped: a value the robot cannot have reached since the last one
+    conflict: int = 0        # dropped: a second, different frame for one SYNC
+    stale: int = 0           # dropped: answers another SYNC
+    lost: int = 0            # frames the rolling counters say never arrived (not dropped here)
     missing: int = 0         # ticks that ended without an accepted frame from this device
     error_flag: int = 0      # accepted frames whose own error or fault bits were set
     max_unchanged: int = 0   # longest run of accepted frames carrying an identical value
@@ -52,7 +65,7 @@ class DeviceStats:
     def dropped(self) -> int:
         """Frames dropped by any check."""
         return (self.length + self.crc + self.counter_jump + self.counter_repeat
-                + self.out_of_range + self.stale)
+                + self.out_of_range + self.implausible + self.conflict + self.stale)
 
     def count(self, fault: FrameFault) -> None:
         """Count one frame dropped for `fault`."""
@@ -111,6 +124,8 @@ class Readings:
     pitch: PitchReading
     driver: DriverReading
     latency: float     # NaN when a sensor frame did not arrive by the deadline
+    conflict: str | None = None   # a second, different frame for one SYNC this tick, and another
+                                  # such tick within CONFLICT_WINDOW: what was seen
 
     @property
     def complete(self) -> bool:
@@ -121,14 +136,19 @@ class Readings:
 class _Device:
     """Common checks: counter, staleness, counting. Subclasses decode values and ranges."""
 
-    def __init__(self, protocol: Protocol, frame_id: int) -> None:
+    name = "device"
+
+    def __init__(self, protocol: Protocol, frame_id: int, max_counter_delta: int = 3) -> None:
         self.protocol = protocol
         self.frame_id = frame_id
         self.stats = DeviceStats()
-        self._counter = CounterCheck()
+        self._counter = CounterCheck(max_counter_delta)
         self._decode = protocol.decoder(frame_id)
         self.last_k = -1            # tick of the last accepted frame
         self.fresh_k = -1           # tick whose SYNC the last accepted frame answered
+        self.conflict_k = -1        # tick of the last conflict seen
+        self._seen_k = -1           # tick of the first intact frame answering its SYNC ...
+        self._seen = b""            # ... and its bytes
         self._unchanged = 0         # run of accepted frames with an identical value
 
     def receive(self, data: bytes | bytearray, sync_counter: int, k: int) -> bool:
@@ -142,11 +162,24 @@ class _Device:
             self._counter.refused(e)
             st.count(e.fault)
             return False
-        fault = self._counter.check(frame.rolling_counter)
-        if fault is None:
-            fault = self._check(frame)
-        if fault is None and getattr(frame, "sync_counter", sync_counter) != sync_counter:
-            fault = FrameFault.STALE
+        raw = bytes(data)
+        if getattr(frame, "sync_counter", sync_counter) != sync_counter:
+            fault: FrameFault | None = FrameFault.STALE
+        elif self._seen_k == k:
+            # a frame for this SYNC came already (believed or not): an identical copy is a
+            # duplicate, a different one a conflict, whichever of the two is the robot's
+            if raw == self._seen:
+                fault = FrameFault.COUNTER_REPEAT
+            else:
+                fault = FrameFault.CONFLICT
+                self.conflict_k = k
+        else:
+            self._seen_k, self._seen = k, raw
+            fault = self._check(frame, k)
+            if fault is None:
+                lost = self._counter.lost
+                fault = self._counter.check(frame.rolling_counter)
+                st.lost += self._counter.lost - lost
         if fault is not None:
             st.count(fault)
             return False
@@ -156,7 +189,8 @@ class _Device:
         self.fresh_k = k
         return True
 
-    def _check(self, frame: object) -> FrameFault | None:
+    def _check(self, frame: object, k: int) -> FrameFault | None:
+        """The device's own range and plausibility checks of a frame arriving in tick k."""
         return None
 
     def _accept(self, frame: object) -> None:
@@ -177,18 +211,24 @@ class Encoder(_Device):
     """A joint encoder: multi-turn counts -> angle in rad.
 
     counts_per_rev: counts per joint revolution. max_abs_angle: rad; a count beyond it is
-    physically impossible for this joint and is dropped as out of range.
+    physically impossible for this joint and is dropped as out of range. max_speed: rad/s; an
+    angle further from the last accepted one than the joint can move since (plus two counts)
+    is dropped as implausible. dt: s per tick.
     """
 
     def __init__(self, protocol: Protocol, node: Node, counts_per_rev: int,
-                 max_abs_angle: float = math.pi) -> None:
+                 max_abs_angle: float = math.pi, max_speed: float = 40.0, dt: float = 0.001,
+                 max_counter_delta: int = 3) -> None:
         frame_id = FrameId.HIP_ENCODER if node is Node.HIP_ENCODER else FrameId.KNEE_ENCODER
         if node not in (Node.HIP_ENCODER, Node.KNEE_ENCODER):
             raise ValueError(f"not an encoder node: {node!r}")
         if counts_per_rev <= 0:
             raise ValueError(f"counts_per_rev: expected a positive count, got {counts_per_rev}")
-        super().__init__(protocol, frame_id)
+        super().__init__(protocol, frame_id, max_counter_delta)
         self.node = node
+        self.name = "hip encoder" if node is Node.HIP_ENCODER else "knee encoder"
+        self.max_step = max_speed * dt
+        self._odd: tuple[int, int] | None = None     # (tick, counts) of an unconfirmed jump
         self.rad_per_count = TWO_PI / counts_per_rev
         self.max_counts = int(max_abs_angle / self.rad_per_count)
         self.counts = 0
@@ -196,10 +236,21 @@ class Encoder(_Device):
         self.error = False
         self.warning = False
 
-    def _check(self, frame: EncoderFrame) -> FrameFault | None:  # type: ignore[override]
-        if abs(frame.position_counts) > self.max_counts:
+    def _check(self, frame: EncoderFrame, k: int) -> FrameFault | None:  # type: ignore[override]
+        c = frame.position_counts
+        if abs(c) > self.max_counts:
             return FrameFault.OUT_OF_RANGE
+        if self.last_k >= 0 and not self._reachable(c, self.counts, k - self.last_k):
+            # a jump: believed only once the next frame confirms it (a re-referenced encoder,
+            # a robot moved by hand); a single odd frame never is
+            confirmed = self._odd is not None and self._reachable(c, self._odd[1], k - self._odd[0])
+            self._odd = None if confirmed else (k, c)
+            return None if confirmed else FrameFault.IMPLAUSIBLE
+        self._odd = None
         return None
+
+    def _reachable(self, counts: int, since: int, ticks: int) -> bool:
+        return abs(counts - since) * self.rad_per_count <= self.max_step * max(1, ticks) + 2.0 * self.rad_per_count
 
     def _accept(self, frame: EncoderFrame) -> None:  # type: ignore[override]
         self._track_unchanged(self.last_k >= 0 and frame.position_counts == self.counts)
@@ -218,14 +269,37 @@ class Encoder(_Device):
 
 
 class Inclinometer(_Device):
-    """The inclinometer on link3: pitch (rad) and pitch rate (rad/s)."""
+    """The inclinometer on link3: pitch (rad) and pitch rate (rad/s).
 
-    def __init__(self, protocol: Protocol) -> None:
-        super().__init__(protocol, FrameId.INCLINOMETER)
+    max_rate: rad/s; a pitch rate above it, or a pitch further from the last accepted one than
+    that rate allows since (plus `slack` rad for the sensor's noise), is dropped as implausible.
+    """
+
+    name = "inclinometer"
+
+    def __init__(self, protocol: Protocol, max_rate: float = 30.0, dt: float = 0.001,
+                 slack: float = math.radians(2.0), max_counter_delta: int = 3) -> None:
+        super().__init__(protocol, FrameId.INCLINOMETER, max_counter_delta)
+        self.max_rate, self.dt, self.slack = max_rate, dt, slack
+        self._odd: tuple[int, float] | None = None   # (tick, pitch) of an unconfirmed jump
         self.pitch = math.nan
         self.pitch_rate = math.nan
         self.error = False
         self.rate_saturated = False
+
+    def _check(self, frame: InclinometerFrame, k: int) -> FrameFault | None:  # type: ignore[override]
+        if abs(frame.pitch_rate) > self.max_rate:
+            return FrameFault.IMPLAUSIBLE
+        if self.last_k >= 0 and not self._reachable(frame.pitch, self.pitch, k - self.last_k):
+            # a jump, believed once the next frame confirms it (as Encoder's)
+            confirmed = self._odd is not None and self._reachable(frame.pitch, self._odd[1], k - self._odd[0])
+            self._odd = None if confirmed else (k, frame.pitch)
+            return None if confirmed else FrameFault.IMPLAUSIBLE
+        self._odd = None
+        return None
+
+    def _reachable(self, pitch: float, since: float, ticks: int) -> bool:
+        return abs(pitch - since) <= self.max_rate * self.dt * max(1, ticks) + self.slack
 
     def _accept(self, frame: InclinometerFrame) -> None:  # type: ignore[override]
         same = frame.pitch == self.pitch and frame.pitch_rate == self.pitch_rate
@@ -246,12 +320,18 @@ class Inclinometer(_Device):
 class MotorDriver(_Device):
     """The dual-axis motor driver: torque commands out, status in.
 
-    status_period: ticks between two DRIVER_STATUS frames (every 10th SYNC).
+    status_period: ticks between two DRIVER_STATUS frames (every 10th SYNC). Its fault bits are
+    believed (`DriverReading.faults`) once two accepted status frames in a row report faults, so
+    no single frame, one passing its CRC by chance among them, trips the robot: a real fault is
+    seen one status period later.
     """
 
-    def __init__(self, protocol: Protocol, status_period: int = 10) -> None:
-        super().__init__(protocol, FrameId.DRIVER_STATUS)
+    name = "motor driver"
+
+    def __init__(self, protocol: Protocol, status_period: int = 10, max_counter_delta: int = 3) -> None:
+        super().__init__(protocol, FrameId.DRIVER_STATUS, max_counter_delta)
         self.status_period = status_period
+        self.confirmed = DriverFault.NONE     # faults of two status frames in a row
         self._tx_counter = CounterSource()
         self.status = DriverStatusFrame(math.nan, math.nan, math.nan, DriverFault.NONE,
                                         False, False)
@@ -270,7 +350,9 @@ class MotorDriver(_Device):
         return (self._tx_counter.value + 1) % COUNTER_MODULO
 
     def _accept(self, frame: DriverStatusFrame) -> None:  # type: ignore[override]
+        before = self.status.faults
         self.status = frame
+        self.confirmed = frame.faults if (frame.faults and before) else DriverFault.NONE
         if frame.faults:
             self.fault_reports += 1
             self.stats.error_flag += 1
@@ -285,7 +367,7 @@ class MotorDriver(_Device):
         s = self.status
         age = k - self.last_k if self.last_k >= 0 else k + 1
         valid = self.last_k >= 0 and age < 2 * self.status_period
-        return DriverReading(s.hip_torque, s.knee_torque, s.temperature, s.faults,
+        return DriverReading(s.hip_torque, s.knee_torque, s.temperature, self.confirmed,
                              s.output_enabled, s.command_rejected, valid, age)
 
 
@@ -304,7 +386,9 @@ class InterfaceConfig:
     counts_per_rev: encoder counts per joint revolution. dt: tick period, s. deadline: s after
     SYNC to wait for that tick's sensor frames. heartbeat_period: s between the controller's
     heartbeats. max_abs_joint_angle: rad beyond which an encoder count is impossible.
-    status_period: ticks between motor-driver status frames.
+    status_period: ticks between motor-driver status frames. max_joint_speed, max_pitch_rate:
+    rad/s, beyond which a reading is implausible. max_counter_delta: how far a rolling counter
+    may advance and still continue its stream (frames lost between).
     """
 
     counts_per_rev: int
@@ -313,6 +397,9 @@ class InterfaceConfig:
     heartbeat_period: float = 1.0
     max_abs_joint_angle: float = math.pi
     status_period: int = 10
+    max_joint_speed: float = 40.0
+    max_pitch_rate: float = 30.0
+    max_counter_delta: int = 3
 
 
 @dataclass
@@ -338,7 +425,8 @@ class InterfaceStats:
     def format(self) -> str:
         """A small table for people: one row per device, one column per check."""
         cols = ["received", "accepted", "length", "crc", "counter_jump", "counter_repeat",
-                "out_of_range", "stale", "missing", "error_flag", "max_unchanged"]
+                "out_of_range", "implausible", "conflict", "stale", "lost", "missing", "error_flag",
+                "max_unchanged"]
         rows = [f"{'device':<14}" + "".join(f"{c:>15}" for c in cols)]
         for name in ("hip_encoder", "knee_encoder", "inclinometer", "motor_driver", "heartbeats"):
             st = getattr(self, name)
@@ -381,10 +469,11 @@ class RobotInterface:
         own = {FrameId.SYNC, FrameId.TORQUE_CMD, FrameId.HEARTBEAT_CONTROLLER}
         self.port = port if isinstance(port, BusPort) else BusPort(port, own)
         p = self.protocol
-        self.hip = Encoder(p, Node.HIP_ENCODER, config.counts_per_rev, config.max_abs_joint_angle)
-        self.knee = Encoder(p, Node.KNEE_ENCODER, config.counts_per_rev, config.max_abs_joint_angle)
-        self.inclinometer = Inclinometer(p)
-        self.driver = MotorDriver(p, config.status_period)
+        c = config
+        self.hip, self.knee = (Encoder(p, node, c.counts_per_rev, c.max_abs_joint_angle, c.max_joint_speed, c.dt,
+                                       c.max_counter_delta) for node in (Node.HIP_ENCODER, Node.KNEE_ENCODER))
+        self.inclinometer = Inclinometer(p, c.max_pitch_rate, c.dt, max_counter_delta=c.max_counter_delta)
+        self.driver = MotorDriver(p, c.status_period, c.max_counter_delta)
         self._sensors: dict[int, _Device] = {FrameId.HIP_ENCODER: self.hip,
                                              FrameId.KNEE_ENCODER: self.knee,
                                              FrameId.INCLINOMETER: self.inclinometer}
@@ -392,7 +481,7 @@ class RobotInterface:
         self.heartbeats: dict[Node, HeartbeatState] = {n: HeartbeatState() for n in HEARTBEAT_IDS
                                                        if n is not Node.CONTROLLER}
         self._hb_ids = {int(fid): n for n, fid in HEARTBEAT_IDS.items() if n is not Node.CONTROLLER}
-        self._hb_counters = {n: CounterCheck() for n in self.heartbeats}
+        self._hb_counters = {n: CounterCheck(c.max_counter_delta) for n in self.heartbeats}
         self._hb_stats = DeviceStats()
         self._hb_source = CounterSource()
         self._hb_every = max(1, round(config.heartbeat_period / config.dt))
@@ -404,6 +493,7 @@ class RobotInterface:
         self.unknown_id = 0
         self.send_errors = 0
         self.incomplete_ticks = 0
+        self._conflicts: collections.deque[int] = collections.deque()   # ticks with a conflict
 
     # the tick
 
@@ -443,9 +533,22 @@ class RobotInterface:
             dev.end_tick(k)
         if pending:
             self.incomplete_ticks += 1
+        conflict = None
+        for dev in (self.hip, self.knee, self.inclinometer, self.driver):
+            if dev.conflict_k == k:
+                self._conflicts.append(k)
+                conflict = dev.name
+        while self._conflicts and self._conflicts[0] <= k - CONFLICT_WINDOW:
+            self._conflicts.popleft()
+        if conflict is not None:
+            # one conflict may be a frame that passed its CRC by chance; a second within the
+            # window is evidence
+            n = len(self._conflicts)
+            conflict = (f"two different {conflict} frames for SYNC {sc}, {n} such ticks in the last "
+                        f"{CONFLICT_WINDOW} (a second node on its id, or spoofed frames)") if n >= 2 else None
         return Readings(k, k * self.config.dt, sc, self.hip.reading(k), self.knee.reading(k),
                         self.inclinometer.reading(k), self.driver.reading(k),
-                        t_last - t_sync if not pending else math.nan)
+                        t_last - t_sync if not pending else math.nan, conflict)
 
     def send_command(self, tau_hip: float, tau_knee: float, enable: bool) -> bool:
         """Send the torque frame (N m; NaN: not commanded) answering this tick's SYNC.

@@ -144,8 +144,10 @@ class FrameFault(str, enum.Enum):
     LENGTH = "length"                  # DLC differs from the DBC's
     CRC = "crc"                        # CRC-8 mismatch
     OUT_OF_RANGE = "out_of_range"      # a signal outside its DBC (or device) range
-    COUNTER_JUMP = "counter_jump"      # rolling counter skipped: frames lost or node reset
+    COUNTER_JUMP = "counter_jump"      # rolling counter jumped past the window: node reset, or not its frame
     COUNTER_REPEAT = "counter_repeat"  # rolling counter repeated: a duplicate
+    IMPLAUSIBLE = "implausible"        # a value the robot cannot have reached since the last one
+    CONFLICT = "conflict"              # a second, different frame of one device for one SYNC
     STALE = "stale"                    # answers an older SYNC than the current one
     UNKNOWN_ID = "unknown_id"          # id not in the DBC, or not expected here
 
@@ -537,27 +539,44 @@ class Protocol:
 
 
 class CounterCheck:
-    """Receiver side of a 4-bit rolling counter.
+    """Receiver side of a 4-bit rolling counter, as the automotive end-to-end profiles treat it
+    (AUTOSAR E2E's MaxDeltaCounter).
 
-    The first frame is taken as it comes. A repeat is a duplicate: dropped, state kept. A jump
-    (lost frames, or the sender restarted) drops the frame and resynchronises on it, so the next
-    frame in sequence is accepted again.
+    A counter 1 to `max_delta` ahead of the last believed one continues the stream: the frame
+    is good and delta - 1 frames were lost (counted in `lost`). A repeat is a duplicate:
+    dropped, state kept. Anything else is a jump (the sender restarted, or a frame that is not
+    the sender's): dropped, and the stream must be confirmed again, so it resynchronises on the
+    jumped-to counter and the next frame continuing it is accepted. Bad CRCs and lengths do not
+    restart the stream (`refused`), so once it runs, a frame passing its CRC by chance is
+    believed only if its counter also continues the stream (3 in 16 at most).
+
+    Why a window and not "exactly +1": refusing the frame after a lost one doubles every loss,
+    and with 1 % independent loss per sensor three bad ticks in a row (lost, refused, lost) then
+    come about once in 10,000 ticks per sensor: a stale trip on a bus that only drops frames.
     """
 
-    __slots__ = ("last",)
+    __slots__ = ("last", "max_delta", "lost")
 
-    def __init__(self) -> None:
+    def __init__(self, max_delta: int = 3) -> None:
+        if not 1 <= max_delta < COUNTER_MODULO // 2:
+            raise ValueError(f"CounterCheck: expected 1 <= max_delta < {COUNTER_MODULO // 2}, got {max_delta}")
         self.last: int | None = None
+        self.max_delta = max_delta
+        self.lost = 0
 
     def check(self, counter: int) -> FrameFault | None:
-        """None if `counter` follows the last one; else the fault (the frame is to be dropped)."""
+        """None if `counter` continues the stream; else the fault (the frame is to be dropped)."""
         last = self.last
-        if last is None or counter == (last + 1) % COUNTER_MODULO:
+        if last is None:                 # the first frame since start (or reset) starts the stream
             self.last = counter
             return None
-        if counter == last:
+        delta = (counter - last) % COUNTER_MODULO
+        if delta == 0:
             return FrameFault.COUNTER_REPEAT
         self.last = counter
+        if delta <= self.max_delta:
+            self.lost += delta - 1
+            return None
         return FrameFault.COUNTER_JUMP
 
     def reset(self) -> None:
@@ -565,13 +584,12 @@ class CounterCheck:
         self.last = None
 
     def refused(self, error: BadFrame) -> None:
-        """A frame was refused: one refused only for a value out of range still carried a
-        good counter, so the sequence goes on; any other (bad CRC, length) says nothing
-        trustworthy about it, so the sequence starts again."""
+        """A frame was refused before its counter was checked: one refused only for a value
+        out of range still carried a good counter, so the sequence goes on with it; any other
+        (bad CRC, length) says nothing trustworthy about it, and the sequence goes on from the
+        last good frame (the next good one is a frame or more ahead: within the window)."""
         if error.fault is FrameFault.OUT_OF_RANGE and error.rolling_counter is not None:
             self.check(error.rolling_counter)
-        else:
-            self.reset()
 
 
 class CounterSource:

@@ -497,7 +497,8 @@ def agent_state(agent: HierarchicalAgent) -> tuple[dict, dict[str, np.ndarray]]:
             arrays[f"m{cell}_{net_name}_centres"] = net.centres
             arrays[f"m{cell}_{net_name}_scales"] = net.scales
             arrays[f"m{cell}_{net_name}_weights"] = net.weights.copy()
-        arrays[f"m{cell}_linear"] = m.ac.linear.copy()
+        if m.ac.linear.any() or agent.params.actor_critic.alpha_l > 0.0:   # chapter 3's files unchanged
+            arrays[f"m{cell}_linear"] = m.ac.linear.copy()
         arrays[f"m{cell}_desired_rates"] = (np.full(len(agent.x_index) // 2, np.nan)
                                             if m.desired_rates is None else m.desired_rates.copy())
     return meta, arrays

@@ -26,9 +26,10 @@ def not_disturbed(st) -> bool:
 
 # (device, kind, count, expected controller-side counts beyond the clean run)
 CASES = [
-    ("hip_encoder", FaultKind.DROP, 1, {"missing": 2, "counter_jump": 1}),
+    # a lost frame costs its own tick only: the next one's counter is within the window
+    ("hip_encoder", FaultKind.DROP, 1, {"missing": 1, "lost": 1, "counter_jump": 0}),
     ("knee_encoder", FaultKind.DUPLICATE, 1, {"counter_repeat": 1, "missing": 0}),
-    ("inclinometer", FaultKind.CORRUPT, 1, {"crc": 1, "missing": 1}),
+    ("inclinometer", FaultKind.CORRUPT, 1, {"crc": 1, "missing": 1, "counter_jump": 0}),
     ("hip_encoder", FaultKind.SHORT, 1, {"length": 1, "missing": 1}),
     ("knee_encoder", FaultKind.COUNTER_JUMP, 1, {"counter_jump": 1, "missing": 1}),
     ("inclinometer", FaultKind.COUNTER_REPEAT, 1, {"counter_repeat": 1, "missing": 1}),
@@ -62,9 +63,9 @@ def test_unknown_id_is_counted_and_the_reading_missing(link) -> None:
     nodes.faults.inject("inclinometer", FaultKind.UNKNOWN_ID)
     readings = run(ri, 3)
     st = ri.stats()
-    assert st.unknown_id == 1 and st.inclinometer.missing == 2 and st.inclinometer.counter_jump == 1
+    assert st.unknown_id == 1 and st.inclinometer.missing == 1 and st.inclinometer.counter_jump == 0
     assert not readings[0].pitch.valid and readings[0].pitch.age == 1
-    assert readings[1].pitch.valid is False          # the next frame's counter jumped
+    assert readings[1].complete and st.inclinometer.lost == 1   # the next frame continues the stream
     assert readings[2].complete
 
 
@@ -130,7 +131,9 @@ def test_config_faults_apply_with_their_probability(link) -> None:
     injected = nodes.faults.snapshot()["hip_encoder"]["drop"]
     st = ri.stats().hip_encoder
     assert 10 < injected < 60
-    assert st.missing >= injected and st.counter_jump >= injected * 0.7
+    # every drop is a tick missing and a frame the counter saw lost; only three in a row jump
+    assert st.missing >= injected and st.lost + 4 * st.counter_jump >= injected
+    assert st.counter_jump <= injected * 0.05
     assert not_disturbed(ri.stats().knee_encoder)
 
 

@@ -167,8 +167,26 @@ def test_rolling_counter_checks() -> None:
     assert seq[:3] == [0, 1, 2] and seq[16] == 0
     assert [chk.check(c) for c in seq] == [None] * 20
     assert chk.check(seq[-1]) is FrameFault.COUNTER_REPEAT
-    assert chk.check((seq[-1] + 3) % 16) is FrameFault.COUNTER_JUMP
-    assert chk.check((seq[-1] + 4) % 16) is None             # resynchronised
+    last = seq[-1]
+    assert chk.check((last + 3) % 16) is None and chk.lost == 2      # two lost: within the window
+    assert chk.check((last + 3 + 4) % 16) is FrameFault.COUNTER_JUMP  # beyond it
+    assert chk.check((last + 3 + 5) % 16) is None and chk.lost == 2  # resynchronised on the jump
+    assert chk.check((last + 3) % 16) is FrameFault.COUNTER_JUMP      # backwards is a jump too
+    with pytest.raises(ValueError, match="max_delta"):
+        CounterCheck(8)
+
+
+def test_a_bad_crc_does_not_restart_the_stream() -> None:
+    from standup.drivers.protocol import BadFrame
+
+    chk = CounterCheck()
+    for c in range(5):
+        assert chk.check(c) is None
+    chk.refused(BadFrame(FrameFault.CRC, 0x181, "crc"))
+    # a frame that passed its CRC by chance with a counter out of the stream is not believed
+    assert chk.check(11) is FrameFault.COUNTER_JUMP
+    assert chk.check(5) is FrameFault.COUNTER_JUMP                    # nor is the stream's own, once
+    assert chk.check(6) is None
 
 
 def test_bus_config_errors_name_the_key() -> None:

@@ -175,7 +175,7 @@ def test_bad_payloads_and_wrong_states_are_refused_and_change_nothing(served, tm
     assert not (tmp_path / "weights" / "w2.npz").exists()
     # nothing changed
     assert s.spine.sm.state is State.IDLE and s.spine.controller.name == "damping"
-    assert s.spine.safety.config.torque_limit == 24.0 and s.spine.safety.config.stale_ticks == 3
+    assert s.spine.safety.config.torque_limit == 24.0 and s.spine.safety.config.stale_ticks == 5
     # while RUNNING, switching the controller is refused too (the session owns it)
     assert ctl(s, "arm")[0] == 0 and ctl(s, "start", SEQ)[0] == 0
     code, r = ctl(s, "controller", "zero")
