@@ -20,7 +20,7 @@ class LoopConfig:
     spin_us: float = bounded(0.0, 2000.0, default=150.0)
     spin_max_us: float = bounded(0.0, 2000.0, default=700.0)
     sensor_deadline_us: float = bounded(50.0, 10_000.0, default=800.0)
-    lockstep_deadline: float = bounded(0.001, 5.0, default=0.05)
+    lockstep_deadline: float = bounded(0.001, 60.0, default=2.0)   # s: in lockstep the robot is waited for
     ready_timeout: float = bounded(0.01, 60.0, default=5.0)
 
     def validate(self) -> None:

@@ -421,3 +421,21 @@ def test_bad_config_stops_start_up_naming_file_and_key_before_the_bus(tmp_path, 
     else:
         assert "file not found" in err
     assert lst.syncs == 0 and lst.commands == []        # no bus was opened: nothing was sent
+
+
+def test_in_lockstep_a_stalled_robot_process_is_waited_for_not_tripped(tmp_path, children, listen):
+    """The host, not the robot, is slow: SIGSTOP the simulated robot's process for 200 ms and
+    500 ms (ten 50-ms waits), mid-run; in lockstep the daemon waits and never faults."""
+    s = make_setup(tmp_path)
+    lst = listen(s)
+    sim = children.sim(s)
+    d = children.daemon(s)
+    lst.wait_for(lambda l: l.driving(), 30.0, "the daemon driving the robot")
+    for stall in (0.2, 0.5, 0.5):
+        os.kill(sim.pid, signal.SIGSTOP)
+        time.sleep(stall)
+        os.kill(sim.pid, signal.SIGCONT)
+        n = len(lst.commands)
+        lst.wait_for(lambda l: len(l.commands) > n + 300, 30.0, "ticks after the stall")
+    assert lst.driving() and d.poll() is None and sim.poll() is None
+    assert "FAULT" not in children.stderr(d), children.stderr(d)[-2000:]
