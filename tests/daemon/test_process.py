@@ -283,7 +283,8 @@ def notify_socket():
 
 def test_notify_ready_watchdog_status_and_stopping(tmp_path, children, listen, notify_socket):
     ns = notify_socket
-    s = make_setup(tmp_path)
+    # a short lockstep wait: here a robot that goes silent is to trip within a second
+    s = make_setup(tmp_path, daemon={"loop": {"lockstep_deadline": 0.05}})
     lst = listen(s)
     env = {"NOTIFY_SOCKET": ns.path, "WATCHDOG_USEC": "200000"}       # WATCHDOG=1 every 0.1 s
     daemon = children.daemon(s, env=env)
