@@ -34,7 +34,8 @@ class ConfigError(ValueError):
         self.file = str(file)
         self.key = key
         self.message = message
-        super().__init__(f"{self.file}: {key}: {message}")
+        # a problem of the whole file (not found, not TOML) has no key to name
+        super().__init__(f"{self.file}: {message}" if key == "-" else f"{self.file}: {key}: {message}")
 
     def __reduce__(self):
         # Picklable with its three fields, so that it crosses process boundaries (a training

@@ -6,6 +6,7 @@ import argparse
 import os
 import shutil
 import sys
+from pathlib import Path
 
 from standup.config.loader import ConfigError
 
@@ -60,6 +61,7 @@ def _demo(sub: argparse._SubParsersAction) -> None:
 def _bus_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interface", help="python-can interface, overriding the config's [bus]")
     p.add_argument("--channel", help="bus channel, overriding the config's [bus]")
+    p.add_argument("--port", type=int, help="udp_multicast port, overriding the config's [bus] port")
     p.add_argument("--timing", choices=("realtime", "lockstep"), help="override the config's timing")
 
 
@@ -163,14 +165,14 @@ def _train(sub: argparse._SubParsersAction) -> None:
 
 
 def _bus_override(args: argparse.Namespace):
-    if not (args.interface or args.channel):
+    if not (args.interface or args.channel or args.port):
         return None
     import dataclasses
 
     from standup.daemon.config import load_daemon_config
     cfg, _ = load_daemon_config(args.config)
     bus = dataclasses.replace(cfg.bus, interface=args.interface or cfg.bus.interface,
-                              channel=args.channel or cfg.bus.channel)
+                              channel=args.channel or cfg.bus.channel, port=args.port or cfg.bus.port)
     bus.validate()
     return bus
 
@@ -182,21 +184,47 @@ def _logging(quiet: bool = False) -> None:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
+def newest_recording(root: str = "runs") -> str | None:
+    """The newest .rrd under `root` (the demo's and the daemon's default folders), or None."""
+    found = [str(p) for p in Path(root).rglob("*.rrd")] if os.path.isdir(root) else []
+    return max(found, key=os.path.getmtime) if found else None
+
+
 def _view(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("view", help="open a recording in the Rerun viewer (or serve it to a browser)",
-                       description="Open a .rrd recording in the Rerun viewer. Without a display, or with --web, "
-                                   "serve the web viewer instead and print its address.")
-    p.add_argument("recording", help=".rrd file")
+    p = sub.add_parser("view", help="open recordings in the Rerun viewer (or serve them to a browser)",
+                       description="Open .rrd recordings in the Rerun viewer (none given: the newest under runs/). "
+                                   "Without a display, or with --web, serve the web viewer instead, on 127.0.0.1 "
+                                   "unless --bind says otherwise, and print the address to open.")
+    p.add_argument("recordings", nargs="*", help=".rrd files (default: the newest under runs/)")
     p.add_argument("--web", action="store_true", help="serve the web viewer (headless machines)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address the web viewer and its data server listen on (default: %(default)s; 0.0.0.0: every interface)")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer's HTTP port (default: %(default)s)")
+    p.add_argument("--data-port", type=int, default=9876, help="the data (gRPC) server's port (default: %(default)s)")
 
     def run(args: argparse.Namespace) -> int:
-        if not os.path.exists(args.recording):
-            print(f"standup view: {args.recording}: no such file", file=sys.stderr)
+        files = list(args.recordings)
+        if not files:
+            newest = newest_recording()
+            if newest is None:
+                print("standup view: no recording given, and none under runs/ (run `standup demo` first)",
+                      file=sys.stderr)
+                return 2
+            files = [newest]
+        missing = [f for f in files if not os.path.isfile(f)]
+        if missing:
+            print(f"standup view: {', '.join(missing)}: no such file", file=sys.stderr)
             return 2
         exe = shutil.which("rerun") or os.path.join(os.path.dirname(sys.executable), "rerun")
         headless = args.web or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-        cmd = [exe, "--serve-web", args.recording] if headless else [exe, args.recording]
-        os.execv(exe, cmd)
+        if not headless:
+            os.execv(exe, [exe, *files])
+        host = "localhost" if args.bind in ("127.0.0.1", "::1") else args.bind
+        print(f"standup view: serving {len(files)} recording(s) ({', '.join(files)}); open "
+              f"http://{host}:{args.web_port}/?url=rerun%2Bhttp://{host}:{args.data_port}/proxy "
+              f"in a browser (Ctrl-C stops)", flush=True)
+        os.execv(exe, [exe, "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port),
+                       "--port", str(args.data_port), *files])
         return 0  # not reached
 
     p.set_defaults(func=run)

@@ -27,9 +27,11 @@ class TimingStats:
         self.n = 0
         self.overruns = 0                      # ticks skipped because a tick ran long
         self.window = window
+        self.last_lateness = 0.0               # s, the latest wake-up's
 
     def record(self, lateness: float, cycle: float) -> None:
         i = self.n % self.window
+        self.last_lateness = lateness
         self.lateness[i] = lateness
         self.cycle[i] = cycle
         self.n += 1

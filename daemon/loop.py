@@ -76,6 +76,7 @@ class Spine:
         self.ready = False
         self.stop_reason = ""
         self.cycle = 0.0
+        self.host_late = False      # this tick started late by the loop's own clock (real time)
         self._last_tick_wall = time.monotonic()
         self._ready_sent = False
         # systemd's watchdog and STATUS cadence are wall time, not ticks: a lockstep loop ticks
@@ -169,7 +170,7 @@ class Spine:
         else:
             drive = state.drives_motors and est.valid
             tau_h, tau_k = self.controller.compute(est, r.t) if drive else (0.0, 0.0)
-            cmd = self.safety.filter(r, tau_h, tau_k, drive)
+            cmd = self.safety.filter(r, tau_h, tau_k, drive, host_late=self.host_late)
             if cmd.trip is not None:
                 self._trip(cmd.trip)
         self.iface.send_command(cmd.tau_hip, cmd.tau_knee, cmd.enable)
@@ -193,7 +194,9 @@ class Spine:
                 if self.ready and snap.state is not State.INIT and self.notifier.enabled:
                     self._notify(snap, time.monotonic())
                 self._last_tick_wall = time.monotonic()
-                self.clock.wait(self.cycle)
+                skipped = self.clock.wait(self.cycle)
+                # late by half a period or more: the host, not the robot, was slow this tick
+                self.host_late = skipped > 0 or self.clock.stats.last_lateness > 0.5 * self.clock.dt
         except BaseException as e:
             self.stop_reason = f"error: {e!r}"
             log.exception("control loop stopped by an error")

@@ -518,7 +518,7 @@ class Remote:
         old = spine.safety
         spine.safety = Safety(new)
         spine.safety.estop_latched = old.estop_latched
-        spine.safety.missing = old.missing
+        spine.safety.missing, spine.safety._missing_all = old.missing, old._missing_all
         spine.cfg = dataclasses.replace(spine.cfg, safety=new)
         log.info("safety parameters set: %s", {k: getattr(new, k) for k in SAFETY_KEYS})
         return {"safety": {k: getattr(new, k) for k in SAFETY_KEYS}}

@@ -3,7 +3,9 @@
 Each tick, in this order:
 1. trips (latched by the state machine as FAULT until an explicit reset):
    - a sensor without a valid frame for `stale_ticks` consecutive ticks (missing, late, bad
-     CRC, counter faults: whatever the devices refused);
+     CRC, counter faults: whatever the devices refused); a tick the loop's own clock says
+     started late (`host_late`: the host, not the robot, was slow) does not count towards it,
+     and a trip says how many recent ticks were the host's;
    - a joint beyond the hard limit (the encoders disagree with the mechanics, or a stop broke);
    - a fault reported by the motor driver (two status frames in a row);
    - a bus conflict: two different frames of one device for one SYNC (a second node on its
@@ -53,9 +55,12 @@ class Safety:
         self.soft = math.radians(config.soft_limit_deg)
         self.hard = math.radians(config.hard_limit_deg)
         self.missing = {"hip encoder": 0, "knee encoder": 0, "inclinometer": 0}
+        self._missing_all = dict(self.missing)      # late ticks included
         self.estop_latched = False
         self.soft_limit_hits = 0
         self.saturations = 0
+        self.host_late_ticks = 0          # ticks a missing frame was not counted: the host was late
+        self._late_recent = 0             # of those, since the counters last cleared
 
     def reset(self) -> None:
         """Clear the e-stop latch and the stale counters (the caller has checked it may)."""
@@ -64,7 +69,8 @@ class Safety:
 
     def reset_missing(self) -> None:
         for name in self.missing:
-            self.missing[name] = 0
+            self.missing[name] = self._missing_all[name] = 0
+        self._late_recent = 0
 
     def blocking_reset(self, r: Readings) -> str | None:
         """Why a fault may not be reset now (the cause is still there), or None."""
@@ -84,19 +90,32 @@ class Safety:
     def estop(self) -> None:
         self.estop_latched = True
 
-    def check_sensors(self, r: Readings) -> str | None:
-        """Count missing frames per sensor; a trip reason once one is stale."""
-        m = self.missing
+    def check_sensors(self, r: Readings, host_late: bool = False) -> str | None:
+        """Count missing frames per sensor; a trip reason once one is stale. `host_late`: this
+        tick started late by the loop's own clock, so what is missing then is not counted
+        (though a sensor missing for 10 x stale_ticks ticks, late ones included, trips all the
+        same: a host that is always late must not hide a dead sensor)."""
+        m, m_all = self.missing, self._missing_all
         if r.hip.valid and r.knee.valid and r.pitch.valid:     # the usual tick: nothing to count
-            if m["hip encoder"] or m["knee encoder"] or m["inclinometer"]:
+            if self._late_recent or m["hip encoder"] or m["knee encoder"] or m["inclinometer"]:
                 self.reset_missing()
         else:
             n = self.config.stale_ticks
+            if host_late:
+                self.host_late_ticks += 1
+                self._late_recent += 1
             for name, valid in (("hip encoder", r.hip.valid), ("knee encoder", r.knee.valid),
                                 ("inclinometer", r.pitch.valid)):
-                m[name] = 0 if valid else m[name] + 1
-                if m[name] >= n:
-                    return f"{name} stale: no valid frame for {m[name]} ticks (limit {n})"
+                if valid:
+                    m[name] = m_all[name] = 0
+                    continue
+                m_all[name] += 1
+                if not host_late:
+                    m[name] += 1
+                if m[name] >= n or m_all[name] >= 10 * n:
+                    late = (f"; the host, not the robot, was late on {self._late_recent} more of them "
+                            f"(not counted)" if self._late_recent else "")
+                    return f"{name} stale: no valid frame for {m[name]} ticks (limit {n}){late}"
         if r.conflict is not None:
             return f"bus conflict: {r.conflict}"
         hard = self.hard
@@ -110,9 +129,10 @@ class Safety:
             return f"motor driver fault: {d.faults!r}"
         return None
 
-    def filter(self, r: Readings, tau_hip: float, tau_knee: float, drive: bool) -> SafeCommand:
+    def filter(self, r: Readings, tau_hip: float, tau_knee: float, drive: bool,
+               host_late: bool = False) -> SafeCommand:
         """The command to send this tick given the controller's output (N m)."""
-        trip = self.check_sensors(r)
+        trip = self.check_sensors(r, host_late)
         if trip is None and self.estop_latched:
             trip = "e-stop"
         if trip is None and drive and not (math.isfinite(tau_hip) and math.isfinite(tau_knee)):

@@ -163,7 +163,13 @@ class _Device:
             st.count(e.fault)
             return False
         raw = bytes(data)
-        if getattr(frame, "sync_counter", sync_counter) != sync_counter:
+        age = (sync_counter - getattr(frame, "sync_counter", sync_counter)) % SYNC_MODULO
+        if age:
+            # late: it answered an earlier SYNC, so it still moves the stream on if it continues
+            # it (a robot stalled for a few ticks then costs those ticks, not a jump more); one
+            # answering a SYNC not sent yet is nobody's and moves nothing
+            if age < SYNC_MODULO // 2:
+                self._counter.check(frame.rolling_counter)
             fault: FrameFault | None = FrameFault.STALE
         elif self._seen_k == k:
             # a frame for this SYNC came already (believed or not): an identical copy is a

@@ -138,3 +138,66 @@ def test_bad_inputs_stop_the_demo_before_it_runs(tmp_path):
 def test_subcommands_have_help(sub, tmp_path):
     p = run(sub, "--help", cwd=tmp_path, timeout=60)
     assert p.returncode == 0 and "usage: standup " + sub in p.stdout
+
+
+def _listening(port: int) -> set[str]:
+    """Local addresses listening on TCP `port` (from /proc/net/tcp)."""
+    out = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if state == "0A" and int(p, 16) == port:
+            out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
+def test_view_serves_the_newest_recording_on_loopback_and_says_where(tmp_path):
+    import os
+    import signal
+    import socket
+    import time
+    import urllib.request
+
+    import rerun as rr
+
+    for i, name in enumerate(("old", "new")):
+        d = tmp_path / "runs" / name
+        d.mkdir(parents=True)
+        rec = rr.RecordingStream(f"standup-test-{name}")
+        rec.save(str(d / f"standup-{name}.rrd"))
+        rec.log("x", rr.Scalars(float(i)))
+        rec.flush()
+        del rec
+        os.utime(d / f"standup-{name}.rrd", (1e9 + i, 1e9 + i))
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    p = subprocess.Popen([*STANDUP, "view", "--web-port", str(ports[0]), "--data-port", str(ports[1])],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         start_new_session=True)
+    try:
+        first = p.stdout.readline()
+        assert "standup-new.rrd" in first and f"http://localhost:{ports[0]}/" in first, first
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/", timeout=1) as r:
+                    assert r.status == 200
+                    break
+            except OSError:
+                time.sleep(0.2)
+        else:
+            raise AssertionError("the web viewer did not come up")
+        assert _listening(ports[0]) == {"127.0.0.1"} and _listening(ports[1]) <= {"127.0.0.1"}
+    finally:
+        os.killpg(p.pid, signal.SIGTERM)
+        p.wait(10)
+    q = run("view", "nowhere.rrd", cwd=tmp_path, timeout=60)
+    assert q.returncode == 2 and "nowhere.rrd: no such file" in q.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    q = run("view", cwd=empty, timeout=60)
+    assert q.returncode == 2 and "none under runs/" in q.stderr

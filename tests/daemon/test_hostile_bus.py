@@ -113,3 +113,38 @@ def test_spoofed_sensor_frames_are_refused_and_trip_the_robot_naming_the_evidenc
     assert abs(r.hip.angle - truth.hip) < D(1.0) and abs(r.knee.angle - truth.knee) < D(1.0)
     st = ri.stats()
     assert st.hip_encoder.implausible + st.hip_encoder.conflict >= 1
+
+
+def _readings(spine, hip=True, knee=True, pitch=True):
+    import dataclasses
+
+    r = spine.last.readings
+    return dataclasses.replace(r, hip=dataclasses.replace(r.hip, valid=hip), knee=dataclasses.replace(r.knee, valid=knee),
+                               pitch=dataclasses.replace(r.pitch, valid=pitch))
+
+
+def test_a_tick_the_host_was_late_for_does_not_count_towards_staleness(hil):
+    from standup.daemon.safety import Safety, SafetyConfig
+
+    spine, sim = hil()
+    ready(spine)
+    safety = Safety(SafetyConfig(stale_ticks=5))
+    missing = _readings(spine, hip=False)
+    # 4 missing ticks, then 30 the host was late for, then 1 more: the fifth counted one trips
+    for _ in range(4):
+        assert safety.check_sensors(missing) is None
+    for _ in range(30):
+        assert safety.check_sensors(missing, host_late=True) is None
+    why = safety.check_sensors(missing)
+    assert why.startswith("hip encoder stale: no valid frame for 5 ticks")
+    assert "the host, not the robot, was late on 30 more of them" in why and safety.host_late_ticks == 30
+    # a host late for ever does not hide a dead sensor: 10 x stale_ticks trips all the same
+    safety = Safety(SafetyConfig(stale_ticks=5))
+    trips = [safety.check_sensors(missing, host_late=True) for _ in range(50)]
+    assert trips[:49] == [None] * 49 and "stale" in trips[49]
+    # a good tick clears it all
+    safety = Safety(SafetyConfig(stale_ticks=5))
+    for _ in range(4):
+        safety.check_sensors(missing, host_late=True)
+    safety.check_sensors(_readings(spine))
+    assert safety._late_recent == 0 and all(v == 0 for v in safety._missing_all.values())

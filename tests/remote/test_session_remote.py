@@ -43,13 +43,16 @@ def test_learning_start_payloads_and_a_session_stopped_cleanly(served, tmp_path)
     code, r = ctl(s, "save", "busy.npz")                             # the session holds the learner
     assert code == 1 and "driving the robot" in r["error"]
     code, r = ctl(s, "stop")
-    assert code == 0 and r["state"] == "ARMED" and r["result"]["outcome"] == "aborted", r
+    # a trial in progress is cut short ("aborted"); one that ended while the commands travelled
+    # leaves the session between trials ("stopped"): lockstep runs faster than the clients
+    assert code == 0 and r["state"] == "ARMED" and r["result"]["outcome"] in ("aborted", "stopped"), r
     session = s.services.remote.runner
     assert session.session is None
     d = next((tmp_path / "sessions").iterdir())
     s.wait(lambda: (d / "summary.json").exists())
-    meta, _ = read_weights(d / "checkpoint-000001.npz")
-    assert meta["agent"]["trials"] == 1 and json.loads((d / "summary.json").read_text())["end"]["outcome"] == "stopped"
+    summary = json.loads((d / "summary.json").read_text())
+    meta, _ = read_weights(sorted(d.glob("checkpoint-*.npz"))[-1])
+    assert meta["agent"]["trials"] == summary["trials"] >= 1 and summary["end"]["outcome"] == "stopped"
     # the posture-trial form still works
     code, r = ctl(s, "start")
     assert code == 0 and r["state"] == "RUNNING" and r["session"]["name"] == "posture_trial"
