@@ -4,7 +4,7 @@ made in the E2b reproduction, by how often they stand the robot up with learning
     python bench/demo_weights.py [--eval 20] [--fine-tune 300] [--install]
 
 1. Candidates: the final and the best weights of every E2b run that reached 10 stand-ups
-   (bench/runs/E2b/seed_S/{checkpoint,best}.npz; checkpoint = final for a finished run).
+   (bench/weights/E2b/seed_S/{checkpoint,best}.npz; checkpoint = final for a finished run).
 2. Each is run frozen (no learning) on the offline simulated robot for `--eval` trials, without
    exploration noise and with sigma = 0.05 (sec. 3.4's sigma2, the demo's noise); the one with
    the most stand-ups in both together is chosen; `--install` copies it to
@@ -73,7 +73,7 @@ def main() -> int:
     t0 = time.perf_counter()
     e2b = json.loads((HERE / "results" / "E2b.json").read_text())
     seeds = [r["seed"] for r in e2b["runs"] if r["trial_of_10th_success"] is not None]
-    candidates = {f"E2b seed {s} {kind}": HERE / "runs" / "E2b" / f"seed_{s}" / f"{f}.npz"
+    candidates = {f"E2b seed {s} {kind}": HERE / "weights" / "E2b" / f"seed_{s}" / f"{f}.npz"
                   for s in seeds for kind, f in (("final", "checkpoint"), ("best", "best"))}
     evals = {}
     for name, path in candidates.items():

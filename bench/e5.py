@@ -11,7 +11,7 @@ alpha_a = 0.05; eq. 3.21 with sigma1 = 0.3, sigma2 = 0.05, m1 = 0, m2 = 150), up
 trials, ended at the 5th stand-up (Fig. 3.17).
 
 - transfer: one run per successful seed of the source reproduction, from its final weights
-  (bench/runs/<source>/seed_S/checkpoint.npz, committed, the same as its final.npz;
+  (bench/weights/<source>/seed_S/checkpoint.npz, kept in git, the same as its final.npz;
   `python bench/reproduce.py <source>` makes them).
 - scratch: runs from untrained weights of the same agent (seeds 0, 1, ...; as many as transfer
   runs unless --scratch-runs says otherwise).
@@ -176,7 +176,7 @@ def main() -> int:
         "transfer": [(s, base / "transfer" / f"seed_{s}") for s in seeds],
         "scratch": [(i, base / "scratch" / f"seed_{i}") for i in range(n_scratch)],
     }
-    weights = {**{("transfer", s): HERE / "runs" / a.source / f"seed_{s}" / "checkpoint.npz" for s in seeds},
+    weights = {**{("transfer", s): HERE / "weights" / a.source / f"seed_{s}" / "checkpoint.npz" for s in seeds},
                **{("scratch", i): scratch_weights(a.source, i, base / "scratch" / f"seed_{i}" / "untrained.npz")
                   for i in range(n_scratch)}}
     for (kind, s), w in weights.items():
