@@ -18,7 +18,6 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from standup.config import default_path
 from standup.daemon.traincmd import load_train_config
