@@ -116,7 +116,9 @@ def run_daemon(prep: Prepared, stop: threading.Event | None = None, spine_ready=
     iface = RobotInterface(bus, InterfaceConfig(counts_per_rev=prep.counts_per_rev, dt=cfg.loop.dt, deadline=deadline,
                                                 max_joint_speed=math.radians(pl.max_joint_speed_deg_s),
                                                 max_pitch_rate=math.radians(pl.max_pitch_rate_deg_s),
-                                                max_counter_delta=pl.max_counter_delta), local=local)
+                                                max_counter_delta=pl.max_counter_delta,
+                                                straggle=0.02 if cfg.loop.timing == "lockstep" else None),
+                           local=local)
     spine = Spine(cfg, iface, prep.counts_per_rev, notifier)
     in_main = threading.current_thread() is threading.main_thread()
     previous = {}

@@ -394,7 +394,11 @@ class InterfaceConfig:
     heartbeats. max_abs_joint_angle: rad beyond which an encoder count is impossible.
     status_period: ticks between motor-driver status frames. max_joint_speed, max_pitch_rate:
     rad/s, beyond which a reading is implausible. max_counter_delta: how far a rolling counter
-    may advance and still continue its stream (frames lost between).
+    may advance and still continue its stream (frames lost between). straggle: s to wait for
+    the rest of a tick's sensor frames once one has come (None: the whole deadline): a robot
+    that answers its SYNC at once, as the simulated one in lockstep, sends them back to back,
+    so a long lockstep deadline (a stalled robot process is waited for) does not make every
+    lost frame cost the whole of it.
     """
 
     counts_per_rev: int
@@ -406,6 +410,7 @@ class InterfaceConfig:
     max_joint_speed: float = 40.0
     max_pitch_rate: float = 30.0
     max_counter_delta: int = 3
+    straggle: float | None = None
 
 
 @dataclass
@@ -518,6 +523,7 @@ class RobotInterface:
         if local is not None:
             local.pump()
         deadline = t_sync + self.config.deadline
+        straggle = self.config.straggle
         pending = 3
         t_last = math.nan
         recv = self.port.recv
@@ -532,6 +538,8 @@ class RobotInterface:
                 if dev.receive(msg.data, sc, k) and dev.fresh_k == k:
                     pending -= 1
                     t_last = time.perf_counter()
+                    if straggle is not None and pending:
+                        deadline = min(deadline, t_last + straggle)
             else:
                 self._other(msg, sc, k)
         self._drain(sc, k)

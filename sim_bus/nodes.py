@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
+import numpy as np
 
 from standup.config.loader import bounded, choice
 from standup.drivers.bus import BusConfig, BusPort, open_bus
@@ -58,7 +59,9 @@ class NodesConfig:
     this many ticks (periods) earlier. command_latency_ticks: a torque command reaches the
     motors this many ticks after it arrives. Both model the conversion and transport delays of
     a real robot's electronics (0: none), and change neither the frames' timing nor their
-    counters, so the controller's checks see a healthy bus.
+    counters, so the controller's checks see a healthy bus. command_drop: the probability that
+    a torque command is lost on its way to the driver (a lossy bus; the controller's counter
+    still advanced, as for a frame lost on the wire).
     """
 
     timing: str = choice("lockstep", "realtime", default="lockstep")
@@ -70,6 +73,7 @@ class NodesConfig:
     seed: int = 0
     sensor_latency_ticks: int = bounded(0, 100, default=0)
     command_latency_ticks: int = bounded(0, 100, default=0)
+    command_drop: float = bounded(0.0, 1.0, default=0.0)
     faults: dict[str, DeviceFaults] = field(default_factory=dict)
 
 
@@ -91,6 +95,7 @@ class NodeStats:
     steps: int = 0
     frames_sent: int = 0
     commands_accepted: int = 0
+    commands_lost: int = 0         # dropped on the way by `command_drop`
     commands_rejected: dict[str, int] = field(default_factory=dict)   # by FrameFault value
     watchdog_trips: int = 0        # times the watchdog zeroed torque
     send_errors: int = 0
@@ -122,6 +127,7 @@ class SimNodes:
             own.add(FrameId.SYNC)
         self.port = port if isinstance(port, BusPort) else BusPort(port, own)
         self.faults = FaultInjector(config.faults, config.seed)
+        self._cmd_rng = np.random.default_rng([config.seed, 0xC0DE])   # command_drop's
         self.stats = NodeStats()
         self.dt = robot.dt
         self.counts_per_rev = robot.cfg.sensors.encoder.counts_per_rev
@@ -275,6 +281,9 @@ class SimNodes:
             out += msgs
 
     def _command(self, data: bytes | bytearray) -> None:
+        if self.config.command_drop and self._cmd_rng.random() < self.config.command_drop:
+            self.stats.commands_lost += 1
+            return
         try:
             cmd = self.protocol.decode_data(FrameId.TORQUE_CMD, data)
         except BadFrame as e:

@@ -35,9 +35,12 @@ def _attacker(spine):
 
 
 def test_a_lossy_bus_runs_a_minute_without_a_trip(hil):
+    """1 % of every sensor's and the driver's frames lost, 0.5 % of the commands: 60 s in
+    lockstep, no trip."""
     lossy = DeviceFaults(drop=0.01)
     spine, sim = hil(nodes=NodesConfig(faults={"hip_encoder": lossy, "knee_encoder": lossy,
-                                               "inclinometer": lossy, "motor_driver": lossy}, seed=11))
+                                               "inclinometer": lossy, "motor_driver": lossy},
+                                       command_drop=0.005, seed=11))
     _armed_holding(spine)
     run_ticks(spine, 60_000, until=lambda s: s.state is not State.ARMED)
     assert spine.sm.state is State.ARMED, spine.sm.fault_reason
@@ -49,6 +52,7 @@ def test_a_lossy_bus_runs_a_minute_without_a_trip(hil):
         s = getattr(st, dev)
         assert s.lost + 4 * s.counter_jump >= n and s.missing >= n   # every loss counted, none doubled
         assert s.missing < 1.1 * n
+    assert 200 < sim.stats.commands_lost < 420                 # 0.5 % of the commands lost too
 
 
 def _dlc(proto: Protocol, fid: int) -> int:
