@@ -1,6 +1,6 @@
 """The loop's clock: absolute 1 kHz deadlines (real time) or none at all (lockstep).
 
-Real time: sleep until a spin margin before the deadline, then spin (DESIGN.md: sleeping to
+Real time: sleep until a spin margin before the deadline, then spin (docs/DESIGN.md: sleeping to
 the deadline itself wakes ~100 us late; a relative sleep drifts to a 1.12 ms period). The
 margin is learnt (`SpinMargin`) from how late this machine's sleeps actually wake. A tick
 that ends after the next deadline has passed makes the clock skip to the first deadline still

@@ -1,6 +1,6 @@
 """Rerun recordings: per-tick state buffered into columns and sent in batches.
 
-DESIGN.md: a per-tick `rr.log` of a few scalars costs 250-320 us, too much at 1 kHz, while one
+docs/DESIGN.md: a per-tick `rr.log` of a few scalars costs 250-320 us, too much at 1 kHz, while one
 `send_columns` call costs about 250 us whatever its size. So rows are appended to plain Python
 lists (well under a microsecond each) and `flush()` sends each entity's column in one call.
 The robot is drawn as line strips in the x-z plane (y = 0): foot, shank, thigh, upper body.

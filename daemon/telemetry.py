@@ -2,7 +2,7 @@
 
 The control thread's whole share is `Telemetry.on_tick` (a Spine `on_tick` hook): it reads the
 controller's per-tick fields and appends one tuple to a bounded deque, or counts a drop when
-the deque is full: a full queue drops telemetry, never a control tick (DESIGN.md). A telemetry
+the deque is full: a full queue drops telemetry, never a control tick (docs/DESIGN.md). A telemetry
 thread drains the deque, packs each row into a tuple of floats and sends them in batches, by
 size (`batch` rows) or age (`flush_period`), down a pipe to the Rerun writer, a process of its
 own (daemon/telemetry_writer.py). The writer draws the robot's posture and sends one

@@ -4,7 +4,7 @@ Boltzmann action selection (3.7) with beta = 0.2 M(T) (sec. 3.3.1), and rewards 
 State: the posture X = (theta_m, theta1, theta2), rad, discretised to the nearest point of a
 grid (sec. 3.3.1: 0 <= theta_m <= 90, -150 <= theta1 <= 0, 0 <= theta2 <= 25 deg, steps
 Delta X = (30, 50, 25) deg: 4 x 4 x 2 = 32 points). Postures outside the ranges are clipped
-to the grid (DESIGN.md: the settled lying pose has theta_m about 98 deg).
+to the grid (docs/DESIGN.md: the settled lying pose has theta_m about 98 deg).
 
 Actions (our reading of sec. 3.2.2, "the actions are defined as transitions to nearby
 states", U(T) = X(T-1) + Delta X): an action is the sub-goal posture of a neighbouring grid

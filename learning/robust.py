@@ -5,7 +5,7 @@ A control agent u and a disturbing agent w play a differential game on
     x' = A x + B1 w + B2 u,     q(x, u, w) = -x'Qx - u'Ru + gamma^2 w'w     (eq. 5.34)
 
 with the labels of the robust-RL paper (NIPS 2000): B1 carries the disturbance, B2 the control;
-the thesis's line above (5.35) swaps them, and (5.35) itself uses these (DESIGN.md, "known
+the thesis's line above (5.35) swaps them, and (5.35) itself uses these (docs/DESIGN.md, "Known
 slips"). The value V = int e^{-(s-t)/tau} q ds is maximised by u and minimised by w; it is
 V = -x'Px with P the solution of the Riccati equation
 

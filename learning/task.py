@@ -10,7 +10,7 @@ behind the bus and the real robot (whose contacts come from kinematics).
   on the ground from the start is a prop, not a fall: the stand-up begins by pressing the head
   on the floor.
 - Jump: no part touching the ground for longer than `max_airborne` (acrobatic flips are not a
-  stand-up; DESIGN.md). 0.2 s: early exploring trials on our robot hop, with longest flights of
+  stand-up; docs/DESIGN.md). 0.2 s: early exploring trials on our robot hop, with longest flights of
   47 ms (median) to 154 ms (worst of 80 trials); a flip needs several times that.
 - Success: upright (|theta_m| < `upright_theta_m`) with only the foot touching, held for
   `hold_time` seconds (sec. 3.2.2: the robot must stay upright, not merely pass the goal).

@@ -81,7 +81,7 @@ def test_lying_robot_stays_at_rest(robot_config):
     moved = max(math.hypot(end.x[n] - start.x[n], end.z[n] - start.z[n]) for n in start.x)
     assert moved < 1e-3
     assert max(abs(v) for v in robot.physics.v) < 1e-3
-    # lying on its front: toe, hip and head on the ground, pitch near 100 deg (DESIGN.md)
+    # lying on its front: toe, hip and head on the ground, pitch near 100 deg (docs/DESIGN.md)
     t = robot.truth()
     assert 95.0 < math.degrees(t.pitch) < 110.0
     assert 90.0 < math.degrees(t.theta_m) < 105.0
