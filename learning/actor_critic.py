@@ -287,6 +287,7 @@ class ActorCritic:
         self._sign = 1.0                  # this option's half of the pair
         self._g_plus: float | None = None  # G of the pair's first half
         self._open = False                # an option running that has not reached a terminal state
+        self._linear_on = params.alpha_l > 0.0
         self._g = 0.0
         self._weight = 1.0
 
@@ -320,6 +321,8 @@ class ActorCritic:
                 self._sign = -1.0
         self._open = True
         self._g, self._weight = 0.0, 1.0
+        # chapter 3's actor (no rate, no term) skips the linear term's work on every step
+        self._linear_on = self.params.alpha_l > 0.0 or bool(self.linear.any())
 
     def act(self, x: ArrayLike, rng: np.random.Generator, sigma_s: float) -> Action:
         """Choose u(t) at x(t) (3.15-3.16); the noise advances by one step dt.
@@ -330,9 +333,11 @@ class ActorCritic:
         value = self.critic.value(x)
         sigma = exploration_sigma(sigma_s, self.params.v1, value)
         n = self._noise.step(rng)
-        self._linear_scale = self.params.linear_sigma * sigma_s
-        self._explore = (self._sign * self._linear_scale) * self._z
-        f = self.actor.output(x) + (self.linear + self._explore) @ self.features(x)
+        f = self.actor.output(x)
+        if self._linear_on:
+            self._linear_scale = self.params.linear_sigma * sigma_s
+            self._explore = (self._sign * self._linear_scale) * self._z
+            f = f + (self.linear + self._explore) @ self.features(x)
         u = self.params.u_max * h(f + sigma * n)
         return Action(u=u, f=f, noise=n, sigma=sigma, value=value)
 
@@ -352,7 +357,8 @@ class ActorCritic:
         """
         p = self.params
         b_actor = self.actor.activations(x)
-        f_net = action.f - (self.linear + self._explore) @ self.features(x)   # the network's part
+        f_net = (action.f - (self.linear + self._explore) @ self.features(x)   # the network's part
+                 if self._linear_on else action.f)
         delta = self.critic.update(x, r, x_next, terminal_value)
         exploration = action.sigma * action.noise
         self.actor.weights[:] += p.alpha_a * delta * np.outer(b_actor, exploration)

@@ -181,16 +181,14 @@ def test_view_serves_the_newest_recording_on_loopback_and_says_where(tmp_path):
     try:
         first = p.stdout.readline()
         assert "standup-new.rrd" in first and f"http://localhost:{ports[0]}/" in first, first
-        end = time.monotonic() + 30
-        while time.monotonic() < end:
+        while True:                  # however slow the host: pytest's timeout bounds the wait
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/", timeout=1) as r:
+                with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/", timeout=5) as r:
                     assert r.status == 200
                     break
             except OSError:
+                assert p.poll() is None, p.stderr.read()
                 time.sleep(0.2)
-        else:
-            raise AssertionError("the web viewer did not come up")
         assert _listening(ports[0]) == {"127.0.0.1"} and _listening(ports[1]) <= {"127.0.0.1"}
     finally:
         os.killpg(p.pid, signal.SIGTERM)

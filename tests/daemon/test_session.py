@@ -69,9 +69,10 @@ class TouchdownMeter:
 
 
 
-def started_session(hil, tmp_path, recording=None, **learning):
+def started_session(hil, tmp_path, recording=None, trials=None, **learning):
     """A learning session of fresh weights on the hil robot, armed and started (RESETTING
-    first): (spine, sim, store, source, runner, cfg, session)."""
+    first), of `trials` trials (None: the config's): (spine, sim, store, source, runner, cfg,
+    session)."""
     spine, sim = hil()
     ready(spine)
     store, source = weights_file(tmp_path)
@@ -79,7 +80,7 @@ def started_session(hil, tmp_path, recording=None, **learning):
     runner = SessionRunner(spine)
     spine.on_tick.append(runner.on_tick)
     cfg = LearningConfig(sessions_dir=str(tmp_path / "sessions"), rest_time=0.3, **learning)
-    session = LearningSession(prepare_session(store, cfg), store, cfg, recording=recording)
+    session = LearningSession(prepare_session(store, cfg), store, cfg, trials=trials, recording=recording)
     request(spine, spine.arm)
     request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
     return spine, sim, store, source, runner, cfg, session
@@ -277,16 +278,7 @@ def test_an_estop_mid_trial_ends_the_session_with_a_checkpoint_it_resumes_from(h
 
 
 def test_a_resumed_session_keeps_the_trial_count_it_was_asked_for(hil, tmp_path):
-    spine, sim = hil()
-    ready(spine)
-    store, source = weights_file(tmp_path)
-    store.load(source, spine.controller)
-    runner = SessionRunner(spine)
-    spine.on_tick.append(runner.on_tick)
-    cfg = LearningConfig(sessions_dir=str(tmp_path / "sessions"), rest_time=0.3)
-    session = LearningSession(prepare_session(store, cfg), store, cfg, trials=500)
-    request(spine, spine.arm)
-    request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
+    spine, sim, store, source, runner, cfg, session = started_session(hil, tmp_path, trials=500)
     run_ticks(spine, 20_000, until=lambda s: s.state is State.RUNNING and session.agent.trials == 1)
     spine.estop("test")
     run_ticks(spine, 3)

@@ -9,12 +9,18 @@ from standup.daemon.states import State
 from tests.remote.conftest import ctl
 
 
-def test_access_control_refuses_a_disallowed_client(served, tmp_path):
+def acl_config(tmp_path):
+    """The shipped ACL example with a users file of an operator and a viewer in tmp_path."""
     users = tmp_path / "users.txt"
     users.write_text("operator:op-secret\nviewer:view-secret\n")
     users.chmod(0o600)
     conf = tmp_path / "zenoh-acl.json5"
     conf.write_text(default_path("zenoh-acl.json5").read_text().replace("/etc/standup/zenoh-users.txt", str(users)))
+    return conf
+
+
+def test_access_control_refuses_a_disallowed_client(served, tmp_path):
+    conf = acl_config(tmp_path)
     for name, secret in (("operator", "op-secret"), ("viewer", "view-secret"), ("intruder", "guess")):
         (tmp_path / f"{name}.pw").write_text(secret + "\n")
     s = served(zenoh_config=conf)
@@ -46,11 +52,7 @@ def test_a_viewer_cannot_forge_faults_status_or_liveliness(served, tmp_path):
 
     from standup.daemon.ctl import client_config
 
-    users = tmp_path / "users.txt"
-    users.write_text("operator:op-secret\nviewer:view-secret\n")
-    users.chmod(0o600)
-    conf = tmp_path / "zenoh-acl.json5"
-    conf.write_text(default_path("zenoh-acl.json5").read_text().replace("/etc/standup/zenoh-users.txt", str(users)))
+    conf = acl_config(tmp_path)
     s = served(zenoh_config=conf)
     ep = [f"tcp/127.0.0.1:{s.port}"]
     op = zenoh.open(client_config(ep, user="operator", password="op-secret"))
