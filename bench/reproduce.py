@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E7 [--seeds 10] [--workers 2]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E7|E7r [--seeds 10] [--workers 2]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -16,6 +16,12 @@ E6  sec. 4.8: chapter 4's learner (config/train-ch4.toml: SMDP Q-learning upper 
 E7  sec. 4.9: E6 with imitation: the upper level's initial action values from the via-points of
     the PD servo's own stand-up (config/teacher-pd.csv, made by bench/imitation.py; 10-deg fit).
     Thesis: 242 trials, about 4x faster than E6.
+E7r  sec. 4.9 with the via-points as the sub-goals themselves (config/train-route.toml): the
+    teacher's first via-point, then upright; the final option's linear term on the pitch learned
+    by the cross-entropy method; each trial on a robot drawn anew (masses, friction, the
+    inclinometer, latencies); 1000 trials per run, the 10th stand-up counted in the run. The
+    bundled two-joint weights come from these runs (bench/demo_weights.py). Compared with E7's
+    thesis figure.
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -87,6 +93,8 @@ THESIS = {
            "simulated_minutes": None},
     "E7": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
            "simulated_minutes": None},
+    "E7r": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
+            "simulated_minutes": None},
     "E4": {"runs_succeeding": 0, "of_runs": 10, "runs_with_a_stand_up": 0,
            "mean_trials_to_10th_success": None, "subgoals": None, "simulated_minutes": None},
 }
@@ -106,6 +114,8 @@ def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
 def config_for(exp: str) -> traincmd.TrainConfig:
     """The TrainConfig of one experiment: train.toml's (the thesis's sec. 3.3.1 values) with the
     changes each section states (see the module doc)."""
+    if exp == "E7r":
+        return traincmd.load_train_config(default_path("train-route.toml"))[0]
     if exp in ("E6", "E7"):
         cfg = traincmd.load_train_config(default_path("train-ch4.toml"))[0]
         if exp == "E7":
@@ -195,10 +205,10 @@ def main() -> int:
         seeds = list(range(a.seeds))
         if not a.summary_only:
             traincmd.train_seeds(cfg, traincmd.default_path("train.toml"), out, seeds, a.workers)
-        res = summarise(exp, out, seeds, cfg.stop_after_successes or 10, cfg.trials)
+        res = summarise(exp, out, seeds, cfg.target, cfg.trials)
         records = {s: [json.loads(line) for line in (out / f"seed_{s}" / "trials.jsonl").read_text().splitlines()]
                    for s in seeds if (out / f"seed_{s}" / "trials.jsonl").exists()}
-        traincmd.plot_learning_curves(HERE / "results", records, cfg.stop_after_successes or 10,
+        traincmd.plot_learning_curves(HERE / "results", records, cfg.target,
                                       name=f"{exp}_learning_curve.png")
         path = HERE / "results" / f"{exp}.json"
         path.write_text(json.dumps(res, indent=1) + "\n")

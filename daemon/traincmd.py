@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from standup.config import default_path
-from standup.config.loader import bounded, choice, load_toml
+from standup.config.loader import ConfigError, bounded, choice, load_toml
 from standup.learning import weights
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord, with_learning_params
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
@@ -48,6 +48,9 @@ class ImitationConfig:
 
     teacher: str = ""                     # a teacher file (learning.imitation), relative to train.toml
     tolerance_deg: float = bounded(0.1, 90.0, default=10.0)   # the via-point fit's tolerance
+    subgoals: str = choice("q", "route", default="q")   # "q": initial Q near the via-points (sec. 4.9);
+    # "route": the first route_points via-points extracted are the sub-goals (HRLParams.route_deg)
+    route_points: int = bounded(1, 18, default=1)
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,11 @@ class TrainConfig:
     robot: str = "robot.toml"
     trials: int = bounded(1, 100_000, default=1000)
     stop_after_successes: int = bounded(0, 100_000, default=10)
+
+    @property
+    def target(self) -> int:
+        """The stand-up a run is measured to (Fig. 3.5: the 10th when the run does not stop)."""
+        return self.stop_after_successes or 10
     checkpoint_every: int = bounded(1, 100_000, default=25)
     velocity_cutoff_hz: float = bounded(1.0, 500.0, default=80.0)
     agent_kind: str = choice("hierarchical", "plain", default="hierarchical")
@@ -75,8 +83,21 @@ class TrainConfig:
 
 
 def load_train_config(path: str | Path | None) -> tuple[TrainConfig, Path]:
+    """The config in `path` (train.toml by default); with `[imitation] subgoals = "route"` its
+    agent's route taken from the teacher's via-points here, once."""
     path = Path(path) if path else default_path("train.toml")
-    return load_toml(path, TrainConfig), path
+    cfg = load_toml(path, TrainConfig)
+    im = cfg.imitation
+    if im.teacher and im.subgoals == "route":
+        from standup.learning import imitation
+
+        try:
+            teacher = imitation.load_teacher(path.parent / im.teacher)
+        except imitation.TeacherError as e:
+            raise ConfigError(path, "imitation.teacher", str(e)) from None
+        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(
+            cfg.agent, route_deg=imitation.route(teacher, im.route_points)))
+    return cfg, path
 
 
 @dataclass(frozen=True)
@@ -148,7 +169,7 @@ def new_agent(cfg: TrainConfig, seed: int, config_dir: Path | None = None) -> Ag
     if cfg.agent_kind == "plain":
         return PlainAgent(cfg.plain, rng)
     agent = HierarchicalAgent(cfg.agent, rng)
-    if cfg.imitation.teacher:
+    if cfg.imitation.teacher and cfg.imitation.subgoals == "q":
         from standup.learning import imitation
 
         teacher = imitation.load_teacher((config_dir or Path.cwd()) / cfg.imitation.teacher)
@@ -203,7 +224,7 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
     best = max((r["performance"] for r in records if r["outcome"] == "stood"), default=None)
     t0 = time.perf_counter()
     sim_time = 0.0
-    tenth = next((r["trial"] for r in records if r.get("successes") == cfg.stop_after_successes), None)
+    tenth = next((r["trial"] for r in records if r.get("successes") == cfg.target), None)
     with trials_file.open("a") as f:
         while agent.trials < cfg.trials and not (cfg.stop_after_successes and agent.successes >= cfg.stop_after_successes):
             rec: TrialRecord = run_trial(agent, env)
@@ -216,7 +237,7 @@ def run_seed(job: SeedJob, progress: Any = None) -> dict[str, Any]:
                 if best is None or rec.performance > best:
                     best = rec.performance
                     save_agent(out / "best.npz", agent, fp, {"seed": job.seed, "trial": rec.trial})
-                if agent.successes == cfg.stop_after_successes:
+                if agent.successes == cfg.target:
                     tenth = rec.trial
             if agent.trials % cfg.checkpoint_every == 0:
                 save_agent(ckpt, agent, fp, {"seed": job.seed})
@@ -302,6 +323,10 @@ def plot_learning_curves(out: Path, records: dict[int, list[dict[str, Any]]], ne
     return path
 
 
+def _ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
 def _interrupt(signum, _frame):
     raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
 
@@ -317,11 +342,16 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
+        n = cfg.target
         for s in summary["seeds"]:
+            hit = s["trial_of_last_needed_success"]
             print(f"seed {s['seed']}: {s['trials']} trials, {s['successes']} stand-ups, "
-                  f"{cfg.stop_after_successes}th at trial {s['trial_of_last_needed_success']}")
-        print(f"{summary['runs_reaching_target']}/{summary['runs']} runs reached {cfg.stop_after_successes} "
-              f"stand-ups; mean trials {summary['mean_trials_to_target']}; plot {summary['plot']}")
+                  + (f"the {_ordinal(n)} at trial {hit}" if hit is not None else
+                     "no stand-up yet" if not s["successes"] else f"not yet {n}"))
+        mean = summary["mean_trials_to_target"]
+        print(f"{summary['runs_reaching_target']}/{summary['runs']} runs reached {n} stand-ups"
+              + (f" in {mean:.0f} trials on average" if mean is not None else "")
+              + f"; plot {summary['plot']}")
     return 0
 
 
@@ -381,7 +411,7 @@ def train_seeds(cfg: TrainConfig, path: Path, out: Path, seeds: list[int], worke
     if sys.stdout.isatty():
         print()
     records = {s: [json.loads(l) for l in (out / f"seed_{s}" / "trials.jsonl").read_text().splitlines()] for s in seeds}
-    plot = plot_learning_curves(out, records, cfg.stop_after_successes or 10)
+    plot = plot_learning_curves(out, records, cfg.target)
     done = [s for s in summaries if s["trial_of_last_needed_success"] is not None]
     summary = {"seeds": summaries, "runs_reaching_target": len(done), "runs": len(summaries),
                "mean_trials_to_target": float(np.mean([s["trial_of_last_needed_success"] for s in done])) if done else None,

@@ -60,23 +60,31 @@ change of the servo's gains, or a gain on the pitch, which the servo has none of
 phi = (angles, rate_scale x rates, 1).
 
 The thesis gives no rule or rate for b and c. Ours explores in the parameters, not the actions,
-with symmetric sampling (PGPE, Sehnke et al. 2010): each pair of times the module takes control
-it draws z ~ N(0, I) of L's shape and drives once with L + sigma_L z and once with L - sigma_L z,
-sigma_L = linear_sigma x sigma_s (so the bare controller, sigma_s = 0, is L itself); each option
-that ends at a terminal state (sub-goal achieved, fall, stand-up) has earned
+by the cross-entropy method (CEM; Rubinstein 1999, for policies Szita and Lorincz 2006): the
+module keeps a mean L and a spread s of the same shape; each option it drives with
+L + s * z, z ~ N(0, I), and each option that ends at a terminal state (sub-goal achieved, fall,
+stand-up) is scored by the caller (`end_option`; learning.hierarchy gives the option's return
+as the upper level sees it, 4.35). After `linear_population` scored options the `linear_elite`
+best give the new mean and spread, blended with the old (keep = linear_keep):
 
-    G = int_0^T e^{-t/tau} r(t) dt + e^{-T/tau} R_terminal        (the critic's own measure, 2.4)
+    L <- keep L + (1 - keep) mean_elite(L + s z),   s <- max(keep s + (1 - keep) std_elite, s_min).
 
-and after the pair L moves by alpha_l clip((G+ - G-)/2, -1, 1) z. An option cut by the time
-limit teaches it nothing, as it teaches the critic nothing (sec. 3.2.3), and starts a new pair.
-Why symmetric: the difference of the two needs no baseline; with the critic's V(x(0)) as the
-baseline (a single sample per option) the gains wandered with the critic's early errors. Why not
-the actor's rule (3.17) on phi: with the per-step noise the term's credit is the TD error of
-10 ms, while what a gain on the pitch decides (braking the rise) shows only at the option's end;
-measured on the three-link robot, that rule normalised by |phi|^2 passed u_max within 60 trials
-at 0.05 and made the robot fall or jump within 0.4 s in every trial after, and at 0.005 no
-sub-goal was achieved after trial 150 in 1000. Neither parameter rule has yet learned gains that
-stand both test robots up (bench/RESULTS.md, E6). `alpha_l = 0` is chapter 3's actor (the linear term stays 0).
+The bare controller (sigma_s = 0) is L itself, and an unexplored option credits nothing; an
+option cut by the time limit teaches nothing (as it teaches the critic nothing, sec. 3.2.3).
+Why parameters and not actions: what a gain on the pitch decides (braking the rise) shows only
+at the option's end, while the actor's rule (3.17) credits the 10 ms TD error; measured on the
+three-link robot, that rule normalised by |phi|^2 passed u_max within 60 trials at 0.05 and made
+the robot fall or jump within 0.4 s in every trial after, and at 0.005 no sub-goal was achieved
+after trial 150 in 1000. Why selection and not a gradient: a stand-up's outcome is chaotic in the gains (a given robot
+stands in every trial or in none as a gain moves by a few hundredths), so the difference of two
+returns is mostly noise; symmetric parameter-exploring gradients (PGPE, and ARS with four
+directions a step) wandered away from the servo's own stand-up on the nominal robot within 200
+trials and found no gains standing both test robots in 800, where CEM from the same start did
+(bench/RESULTS.md, E7r). Why s apart
+from sigma_s: at the final goal sigma_s is sigma_0 = 0.01 (3.21), and the option whose pitch
+feedback decides the balance would explore gains of 0.003. `alpha_l = 0` is
+chapter 3's actor (no term); `alpha_l > 0` switches the term on (its value is not a rate: CEM's
+step is the blend above).
 
 h(x): the thesis prints h(x) = (pi/2) arctan((2/pi) x) (sec. 3.2.3), which saturates at
 +-pi^2/4 = +-2.47, so u_max would not be the maximum torque. We use
@@ -148,9 +156,12 @@ class ActorCriticParams:
         u_max: output saturation of eq. 3.16, actuator units (24 N m).
         v1: exploration parameter V1 of sigma = sigma_s min[1, max[0, V1 - V]] (0.5, sec. 3.3.1).
         tau_n: time constant of the exploration noise, s (0.1, sec. 3.2.3).
-        alpha_l: learning rate of the linear term of eq. 4.41 per option (0: none; see the
-            module doc).
-        linear_sigma: the linear term's exploration, in units of sigma_s (module doc).
+        alpha_l: > 0 switches on the linear term of eq. 4.41 and its learning (module doc).
+        linear_sigma: the linear term's initial spread s, in gain units (module doc).
+        linear_sigma_min: the least spread s keeps, gain units.
+        linear_population: scored options per step of the mean and spread.
+        linear_elite: the best of them a step uses, at most linear_population.
+        linear_keep: the share of the old mean and spread a step keeps, in [0, 1).
         linear_inputs: "all" (every angle and rate) or "pitch" (theta0 and its rate only: the
             feedback the servo lacks; the joints' gains stay the servo's).
         rate_scale: s, the rates' factor in the linear term's features (rad/s -> rad).
@@ -165,7 +176,11 @@ class ActorCriticParams:
     v1: float = 0.5
     tau_n: float = 0.1
     alpha_l: float = 0.0
-    linear_sigma: float = 1.0
+    linear_sigma: float = 0.5
+    linear_sigma_min: float = 0.15
+    linear_population: int = 32
+    linear_elite: int = 8
+    linear_keep: float = 0.5
     rate_scale: float = 0.1
     linear_inputs: str = "all"
 
@@ -184,6 +199,12 @@ class ActorCriticParams:
                 "ActorCriticParams: expected alpha_c, alpha_a, alpha_l, linear_sigma >= 0 and u_max, tau_n, "
                 "rate_scale > 0"
             )
+        if not 1 <= self.linear_elite <= self.linear_population:
+            raise ValueError("ActorCriticParams: expected 1 <= linear_elite <= linear_population, got "
+                             f"{self.linear_elite} and {self.linear_population}")
+        if not (0.0 <= self.linear_keep < 1.0 and 0.0 <= self.linear_sigma_min):
+            raise ValueError("ActorCriticParams: expected 0 <= linear_keep < 1 and linear_sigma_min >= 0, got "
+                             f"{self.linear_keep} and {self.linear_sigma_min}")
 
 
 class TDCritic:
@@ -280,16 +301,14 @@ class ActorCritic:
         n_features = 3 if params.linear_inputs == "pitch" else len(actor_net.mu) + 1
         self.linear = np.zeros((n_outputs, n_features))
         self._noise = LowPassNoise(n_outputs, tau_n=params.tau_n, dt=params.dt)
-        # this option's parameter exploration z, its earnings G so far and V(x(0)) (module doc)
-        self._z = np.zeros_like(self.linear)
+        #: The spread s of the linear term's exploration (module doc), gain units.
+        self.linear_spread = np.full_like(self.linear, params.linear_sigma)
+        # this option's exploration s z and the generation's scored options as (s z, score)
         self._explore = np.zeros_like(self.linear)
-        self._linear_scale = 0.0
-        self._sign = 1.0                  # this option's half of the pair
-        self._g_plus: float | None = None  # G of the pair's first half
-        self._open = False                # an option running that has not reached a terminal state
+        self._drawn = np.zeros_like(self.linear)
+        self._population: list[tuple[np.ndarray, float]] = []
+        self._explored = False
         self._linear_on = params.alpha_l > 0.0
-        self._g = 0.0
-        self._weight = 1.0
 
     def features(self, x: ArrayLike) -> FloatArray:
         """phi(x) = (angles, rate_scale x rates, 1) of the linear term (eq. 4.41), or with
@@ -314,29 +333,46 @@ class ActorCritic:
         self.critic.reset(x0)
         self._noise.reset(rng)
         if self.params.alpha_l > 0.0:
-            if self._open or self._g_plus is None:      # a new pair (the last one was cut, or done)
-                self._sign, self._g_plus = 1.0, None
-                self._z = rng.standard_normal(self.linear.shape)
-            else:
-                self._sign = -1.0
-        self._open = True
-        self._g, self._weight = 0.0, 1.0
+            self._drawn = self.linear_spread * rng.standard_normal(self.linear.shape)
+        self._explored = False
         # chapter 3's actor (no rate, no term) skips the linear term's work on every step
         self._linear_on = self.params.alpha_l > 0.0 or bool(self.linear.any())
 
-    def act(self, x: ArrayLike, rng: np.random.Generator, sigma_s: float) -> Action:
+    def end_option(self, score: float | None) -> None:
+        """The option this module drove since `reset` ended: `score` is what it earned (higher
+        is better), None if it was cut (time limit, interruption) and teaches nothing. An option
+        driven unexplored (sigma_s = 0, or not `learn_linear`) teaches nothing either."""
+        if self._explored and score is not None:
+            self._population.append((self._drawn, float(score)))
+            if len(self._population) == self.params.linear_population:
+                self._linear_step()
+        self._explored = False
+
+    def _linear_step(self) -> None:
+        """CEM's step from a full generation of scored options (module doc)."""
+        p = self.params
+        order = sorted(range(len(self._population)), key=lambda i: self._population[i][1], reverse=True)
+        elite = np.array([self._population[i][0] for i in order[:p.linear_elite]])
+        self._population = []
+        k = p.linear_keep
+        self.linear += (1.0 - k) * elite.mean(axis=0)
+        self.linear_spread = np.maximum(k * self.linear_spread + (1.0 - k) * elite.std(axis=0), p.linear_sigma_min)
+
+    def act(self, x: ArrayLike, rng: np.random.Generator, sigma_s: float,
+            learn_linear: bool = True) -> Action:
         """Choose u(t) at x(t) (3.15-3.16); the noise advances by one step dt.
 
         ``sigma_s`` is the maximal noise size (eq. 3.21, :class:`~.noise.NoiseSchedule`); the
-        size used is sigma_s min[1, max[0, V1 - V(x)]] (sec. 3.3.1).
+        size used is sigma_s min[1, max[0, V1 - V(x)]] (sec. 3.3.1). ``learn_linear`` False
+        drives this option with the linear term unexplored (the caller's per-option choice).
         """
         value = self.critic.value(x)
         sigma = exploration_sigma(sigma_s, self.params.v1, value)
         n = self._noise.step(rng)
         f = self.actor.output(x)
         if self._linear_on:
-            self._linear_scale = self.params.linear_sigma * sigma_s
-            self._explore = (self._sign * self._linear_scale) * self._z
+            self._explored = learn_linear and sigma_s > 0.0 and self.params.alpha_l > 0.0
+            self._explore = self._drawn if self._explored else 0.0 * self._drawn
             f = f + (self.linear + self._explore) @ self.features(x)
         u = self.params.u_max * h(f + sigma * n)
         return Action(u=u, f=f, noise=n, sigma=sigma, value=value)
@@ -352,7 +388,7 @@ class ActorCritic:
         """Learn from the step x(t) --action--> x(t+dt) with reward rate r(t+dt) (D.20-D.24).
 
         ``terminal_value`` is the terminal reward of eq. 3.20 when x_next is terminal (see the
-        module doc); it also ends the option for the linear term. Returns the TD error
+        module doc). Returns the TD error
         delta(t+dt).
         """
         p = self.params
@@ -362,20 +398,6 @@ class ActorCritic:
         delta = self.critic.update(x, r, x_next, terminal_value)
         exploration = action.sigma * action.noise
         self.actor.weights[:] += p.alpha_a * delta * np.outer(b_actor, exploration)
-        if p.alpha_l > 0.0:
-            self._g += self._weight * r * p.dt
-            self._weight *= math.exp(-p.dt / p.tau)
-            if terminal_value is not None:
-                self._open = False
-                g = self._g + self._weight * terminal_value
-                if self._linear_scale <= 0.0:              # not explored: nothing to credit
-                    self._g_plus = None
-                elif self._sign > 0.0:
-                    self._g_plus = g
-                else:
-                    step = min(1.0, max(-1.0, 0.5 * (self._g_plus - g)))
-                    self.linear += p.alpha_l * step * self._z
-                    self._g_plus = None
         # an allocated unit takes the network's own output there (see the module doc)
         self.actor.maybe_allocate(x, f_net, error=abs(delta))
         return delta

@@ -39,7 +39,8 @@ thread a 10-deg ball in three dimensions during a throw, which it does not withi
 `frozen = True` runs the agent as it is, to evaluate it: nothing is learned or counted into
 what it has learned (no critic, actor, Q, trace, velocity-memory or M(T) update, no INGnet
 allocation, no new module kept); it chooses and explores as it would (Boltzmann at the same
-beta, the lower level's noise as its schedule says: sigma 0 for the bare controller). Its
+beta, the lower level's noise as its schedule says: sigma 0 for the bare controller; the linear
+term of chapter 4 unexplored, since its exploration only serves its learning). Its
 `trials`, `successes` and random state go on. A run-time mode, not part of the agent's state.
 
 Chapter 4's learner is the same agent with three switches (config/train-ch4.toml):
@@ -57,7 +58,12 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   propped foot (y < 0), so r < 0 there, and with a fall worth 0 the upper level learned to
   end trials by falling: in 1000 trials the sub-goals achieved per trial fell from 1.4 to 0.
 - `actor_critic.alpha_l > 0`: the lower level's actor has chapter 4's linear term (4.41,
-  learning.actor_critic).
+  learning.actor_critic), learned by the final goal's module (`linear_modules = "final"`) or
+  by every module ("all"). Why the final alone by default: the servo toward a sub-goal already
+  gets the robot there when the actor explores little, while exploring every module's gains
+  throws the robot off its route: with the via-points as sub-goals (below) and "all", 83-87 %
+  of trials missed the first via-point in 300, the gains of that module running away from the
+  falls it caused; the balance after the rise is what the servo lacks (bench/RESULTS.md, E7r).
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
   until the 10-deg ball around upright: its module goes on learning through the hold, with
   4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
@@ -127,6 +133,7 @@ class HRLParams:
     height_reward: float = 3.0                               # eq. 4.40, r = 3.0 y/h, 1/s
     hold_learning: bool = False                              # the final option learns the hold
     route_deg: tuple[tuple[float, ...], ...] = ()            # fixed sub-goal postures (see above)
+    linear_modules: str = "final"                            # "final" | "all": who learns 4.41's term
 
     def __post_init__(self) -> None:
         n = 2 if self.one_joint else 3
@@ -135,6 +142,8 @@ class HRLParams:
                              f"({'theta_m, theta1' if self.one_joint else 'theta_m, theta1, theta2'})")
         if self.reach not in ("ball", "cell"):
             raise ValueError(f"HRLParams reach: expected 'ball' or 'cell', got {self.reach!r}")
+        if self.linear_modules not in ("final", "all"):
+            raise ValueError(f"HRLParams linear_modules: expected 'final' or 'all', got {self.linear_modules!r}")
         if self.upper not in ("qlambda", "smdp"):
             raise ValueError(f"HRLParams upper: expected 'qlambda' or 'smdp', got {self.upper!r}")
         if not self.upper_tau > 0.0:
@@ -207,6 +216,7 @@ class HierarchicalAgent:
         self.reach = p.reach_deg * D
         self.frozen = False
         self._active = False
+        self._linear = p.actor_critic.alpha_l > 0.0     # chapter 4's linear term learns (4.41)
         # For telemetry: the lower level's latest TD error (D.21) and value V(x) (3.11).
         self.last_td_error = float("nan")
         self.last_value = float("nan")
@@ -320,7 +330,10 @@ class HierarchicalAgent:
             self._last = None
             return self._command(f)
         sigma_s = self.params.noise.sigma_s(self.trials, final)
-        a = self.current.ac.act(x, self.rng, sigma_s)
+        # The linear term's exploration is for learning it: a frozen agent drives with L itself
+        # (its action noise follows the schedule, as chapter 3's).
+        explore_linear = not self.frozen and (final or self.params.linear_modules == "all")
+        a = self.current.ac.act(x, self.rng, sigma_s, explore_linear)
         self.last_value = a.value
         self._last = (x, a)
         return self._command(a.f + a.sigma * a.noise)
@@ -339,7 +352,7 @@ class HierarchicalAgent:
         p = self.params
         step = obs.t - self.t_last
         self.performance += obs.head_height * step
-        if p.upper == "smdp":
+        if p.upper == "smdp" or self._linear:
             # r_X^o of eq. 4.20 with r = 3.0 y/h (4.40), one learning step at a time
             self.option_return += (math.exp(-(self.t_last - self.t_option) / p.upper_tau)
                                    * p.height_reward * obs.head_height / p.total_length * step)
@@ -371,10 +384,15 @@ class HierarchicalAgent:
                     self.last_td_error = self.current.ac.update(x_prev, a, self._r_goal(dist), x)
                 return self._act(obs)
             if self.route is not None:
+                if self._linear and not self.frozen:
+                    self.current.ac.end_option(self.option_return)
                 if not self._choose(obs):
                     return self._end(obs, "no sub-goal left", upper_done=True)
                 return self._act(obs)
             next_cell = self.grid.cell(posture)
+            if self._linear and not self.frozen:
+                self.current.ac.end_option(self.option_return + self._option_discount(obs.t)
+                                           * self.q.value(next_cell))
             if p.upper == "smdp":
                 reward, discount = self.option_return, self._option_discount(obs.t)
             else:
@@ -404,10 +422,11 @@ class HierarchicalAgent:
             return
         if not self.frozen:
             self.depth.record_trial(self.T)
+        self.current.ac.end_option(None)
         self.record = TrialRecord(trial=self.trials, outcome="aborted", subgoals=self.T,
                                   achieved=len(self.achieved), performance=self.performance,
                                   duration=self.t_last,
-                                  path=[tuple(round(v / D, 1) for v in self.goals.point(c)) for c in self.path])
+                                  path=[tuple(round(float(v) / D, 1) for v in self.goals.point(c)) for c in self.path])
         self._active = False
 
     def _end(self, obs: Observation, outcome: str, upper_done: bool = False) -> None:
@@ -425,12 +444,15 @@ class HierarchicalAgent:
                 r_end = math.exp(-float(rates @ rates) / (p.s_thetadot_deg_s * D) ** 2)
                 self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=r_end)
         next_cell, discount = None, None
+        # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
+        option_value = self.option_return + self._option_discount(obs.t) * p.upper_tau * (
+            p.height_reward if stood else p.height_reward * self.y_start / p.total_length if fell else 0.0)
+        if self._linear and not self.frozen:
+            # the linear term learns from options that ended in a state, not from cut ones
+            self.current.ac.end_option(option_value if stood or fell else None)
         if p.upper == "smdp":
-            # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
             discount = self._option_discount(obs.t)
-            terminal = (p.height_reward if stood else
-                        p.height_reward * self.y_start / p.total_length if fell else 0.0)
-            reward = self.option_return + discount * terminal * p.upper_tau
+            reward = option_value
             if outcome == "time limit" and self.route is None:
                 next_cell = self.grid.cell(self.posture(obs))
         elif self.t_final is not None:
@@ -445,7 +467,7 @@ class HierarchicalAgent:
         self.record = TrialRecord(
             trial=self.trials, outcome=outcome, subgoals=self.T, achieved=len(self.achieved),
             performance=self.performance, duration=obs.t,
-            path=[tuple(round(v / D, 1) for v in self.goals.point(c)) for c in self.path])
+            path=[tuple(round(float(v) / D, 1) for v in self.goals.point(c)) for c in self.path])
         self._active = False
         return None
 
@@ -468,6 +490,7 @@ def with_learning_params(agent: HierarchicalAgent, actor_critic: ActorCriticPara
     changes = {k: v for k, v in (("actor_critic", actor_critic), ("noise", noise)) if v is not None}
     agent.params = dataclasses.replace(agent.params, **changes)
     ac_params = agent.params.actor_critic
+    agent._linear = ac_params.alpha_l > 0.0
     for m in agent.modules.values():
         ac = m.ac
         if (ac.params.tau_n, ac.params.dt) != (ac_params.tau_n, ac_params.dt):
@@ -499,6 +522,7 @@ def agent_state(agent: HierarchicalAgent) -> tuple[dict, dict[str, np.ndarray]]:
             arrays[f"m{cell}_{net_name}_weights"] = net.weights.copy()
         if m.ac.linear.any() or agent.params.actor_critic.alpha_l > 0.0:   # chapter 3's files unchanged
             arrays[f"m{cell}_linear"] = m.ac.linear.copy()
+            arrays[f"m{cell}_linear_spread"] = m.ac.linear_spread.copy()
         arrays[f"m{cell}_desired_rates"] = (np.full(len(agent.x_index) // 2, np.nan)
                                             if m.desired_rates is None else m.desired_rates.copy())
     return meta, arrays
@@ -531,6 +555,12 @@ def restore_agent(params: HRLParams, meta: dict, arrays: dict[str, np.ndarray]) 
             if linear.shape != m.ac.linear.shape:
                 raise ValueError(f"module {cell}: linear term of shape {linear.shape}, expected {m.ac.linear.shape}")
             m.ac.linear[:] = linear
+            spread = arrays.get(f"m{cell}_linear_spread")
+            if spread is not None:
+                if spread.shape != linear.shape or not np.all(spread >= 0.0):
+                    raise ValueError(f"module {cell}: linear term's spread of shape {spread.shape}, "
+                                     f"expected {linear.shape} and >= 0")
+                m.ac.linear_spread[:] = spread
         rates = arrays[f"m{cell}_desired_rates"]
         m.desired_rates = None if np.isnan(rates).any() else rates.copy()
     return agent

@@ -24,6 +24,9 @@ The thesis's four steps, and ours:
    Q(X_k, U) = V(t_k); where two via-points' cells are not neighbours, the cells of the grid's
    straight walk between them get the value of the teacher's nearest sample.
 
+Or, on our robot where the via-points sit 11-23 deg from the grid's postures, the via-points
+as the sub-goals themselves (`route`, HRLParams.route_deg).
+
 Pure numpy, no I/O except the teacher's file.
 """
 
@@ -180,6 +183,17 @@ def via_points(teacher: Teacher, tolerance_deg: float = 5.0, max_points: int = 2
         if err[worst] <= tolerance_deg * D or len(chosen) >= max_points or worst in chosen:
             return sorted(chosen)
         chosen[worst] = x[worst]
+
+
+def route(teacher: Teacher, n_points: int = 1) -> tuple[tuple[float, ...], ...]:
+    """Via-points as the sub-goals themselves (HRLParams.route_deg), deg: the first `n_points`
+    via-points extracted (the most informative: the first is the teacher's sample farthest from
+    the straight minimum-jerk motion between its ends) in the teacher's order, then upright."""
+    if n_points < 1:
+        raise ValueError(f"route: expected n_points >= 1, got {n_points}")
+    points = via_points(teacher, tolerance_deg=1e-6, max_points=n_points + 2)[1:-1]
+    postures = [tuple(round(math.degrees(float(v)), 1) for v in teacher.posture(i)) for i in points]
+    return (*postures, (0.0, 0.0, 0.0))
 
 
 def via_point_values(teacher: Teacher, points: list[int], upper_tau: float, height_reward: float = 3.0,

@@ -18,6 +18,7 @@ about 4.6 deg past the limit.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -36,12 +37,19 @@ class Randomization:
     """Each trial's robot drawn around the configured one, so that what is learned is not a
     property of one body or one contact law: every link's mass (and inertia) times a factor in
     [1 - mass, 1 + mass], each joint's viscous and Coulomb friction and the ground's Coulomb
-    coefficient uniform in their ranges. Zero widths leave the configured robot."""
+    coefficient uniform in their ranges, and the inclinometer's bias, noise and bandwidth (what
+    one real sensor differs from another by). Zero widths and None leave the configured robot."""
 
     mass: float = 0.0                                   # relative half-width
     viscous: tuple[float, float] | None = None          # N m s/rad, both joints
     coulomb: tuple[float, float] | None = None          # N m, both joints
     friction: tuple[float, float] | None = None         # ground mu
+    pitch_bias_deg: tuple[float, float] | None = None   # inclinometer pitch bias, deg
+    rate_bias_deg_s: tuple[float, float] | None = None  # its rate bias, deg/s
+    pitch_noise_deg: tuple[float, float] | None = None  # its noise standard deviations
+    rate_noise_deg_s: tuple[float, float] | None = None
+    inclinometer_hz: tuple[float, float] | None = None  # its bandwidth, Hz
+    start_jitter_deg: float = 0.0                       # the start pose, see SimLearningEnv.reset
     sensor_latency_ticks: tuple[int, int] = (0, 0)      # inclusive range, drawn per trial
     command_latency_ticks: tuple[int, int] = (0, 0)
 
@@ -60,6 +68,20 @@ class Randomization:
             changes["friction"] = rng.uniform(*self.friction)
         if changes:
             robot.set_params(**changes)
+        sensors = robot.sensors
+        for attr, rng_range in (("pitch_bias", self.pitch_bias_deg), ("rate_bias", self.rate_bias_deg_s),
+                                ("pitch_noise", self.pitch_noise_deg), ("rate_noise", self.rate_noise_deg_s)):
+            if rng_range is not None:
+                setattr(sensors, attr, math.radians(rng.uniform(*rng_range)))
+        if self.inclinometer_hz is not None:
+            sensors.alpha = 1.0 - math.exp(-2.0 * math.pi * rng.uniform(*self.inclinometer_hz) * robot.dt)
+
+
+#: A start like the daemon's reset (Randomization.start_jitter_deg): the servo's goal speed
+#: (daemon.toml [learning] reset_speed_deg_s), rad/s, and how long it then holds straight
+#: (rest_time), s
+RESET_SPEED = np.radians(20.0)
+START_HOLD_S = 1.0
 
 
 class SimLearningEnv:
@@ -91,20 +113,46 @@ class SimLearningEnv:
         self.k_tick = 0
 
     def reset(self) -> Observation:
-        if self.randomization is not None:
-            self.randomization.draw(self.robot, self._masses0, self._rng)
-            self.latency = self.randomization.latencies(self._rng)
+        """A new trial from the lying robot at rest. With `Randomization.start_jitter_deg`, from
+        where a reset like the daemon's leaves it (daemon/session.py: the PD servo's goals move
+        at RESET_SPEED from where the joints are to straight, then hold them until at rest):
+        here from up to that many degrees off the joints' angles, then START_HOLD_S straight.
+        Why: the daemon's resets left the nominal robot 0.4-0.6 deg in pitch and 0.5-0.9 deg in
+        the joints from the settled pose offline trials started from, and a stand-up learned
+        from that one exact start stood 2 of 5 trials from the daemon's."""
+        r = self.randomization
+        if r is not None:
+            r.draw(self.robot, self._masses0, self._rng)
+            self.latency = r.latencies(self._rng)
         self.robot.reset()
         self._samples.clear()
         self._torques.clear()
         if self.one_joint:
             self._settle_locked()
+        elif r is not None and r.start_jitter_deg > 0.0:
+            self._reset_like_the_daemon(r.start_jitter_deg)
         self.estimator.reset()
         self.judge.reset()
         self.k_tick = 0
         self.t0 = self.robot.physics.t
         self._sense()
         return self._observe()
+
+    def _reset_like_the_daemon(self, jitter_deg: float) -> None:
+        self.estimator.reset()
+        self._sense()
+        est = self.estimator
+        goal = np.array((est.hip.angle_last, est.knee.angle_last)) + np.radians(
+            self._rng.uniform(-jitter_deg, jitter_deg, 2))
+        step = RESET_SPEED * self.dt
+        held = 0.0
+        while held < START_HOLD_S:
+            goal -= np.clip(goal, -step, step)
+            if not goal.any():
+                held += self.dt
+            self._tick(float(goal[0]), float(goal[1]), 0.0, 0.0)
+        self._samples.clear()
+        self._torques.clear()
 
     def _settle_locked(self) -> None:
         # The one-joint robot lies with its knee servoed straight, not sagging.

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -70,75 +71,71 @@ def test_smdp_stand_up_is_worth_standing_on_and_a_fall_lying_on():
     assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * (-0.05 / 0.70) * 0.5)
 
 
-def _ac(alpha_l):
+def _ac(alpha_l, **kw):
     net = INGnetParams(mu=(2.0,) * 2 + (0.5,) * 2)
-    return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l), net, net, 1)
+    return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l, **kw), net, net, 1)
 
 
-def _option(ac, x, rng, rewards, terminal, sigma_s=0.3):
-    """One option: act and learn per reward, the last step terminal; returns (G, the
-    perturbation driven with)."""
-    g, w = 0.0, 1.0
-    explore = None
-    for i, r in enumerate(rewards):
+def _option(ac, x, rng, score, sigma_s=0.3, steps=3):
+    """One option driven from reset and scored; returns the exploration it drove with."""
+    ac.reset(x, rng)
+    for _ in range(steps):
         a = ac.act(x, rng, sigma_s)
-        explore = ac._explore.copy()
-        last = i == len(rewards) - 1
-        ac.update(x, a, r, x, terminal_value=terminal if last else None)
-        g += w * r * 0.01
-        w *= math.exp(-0.01 / 0.5)
-    return g + w * terminal, explore
+        ac.update(x, a, -0.1, x)
+    explore = ac._explore.copy()
+    ac.end_option(score)
+    return explore
 
 
-def test_linear_term_explores_in_symmetric_pairs_and_steps_by_their_difference():
-    ac = _ac(0.1)
+def test_linear_term_learns_by_the_cross_entropy_method():
+    ac = _ac(1.0, linear_sigma=0.3, linear_sigma_min=0.01, linear_population=4, linear_elite=2,
+             linear_keep=0.25)
     x = np.array([0.5, -1.0, 2.0, 4.0])
     phi = np.array([0.5, -1.0, 0.2, 0.4, 1.0])               # rates x 0.1 s, then the constant
     assert np.allclose(ac.features(x), phi)
     rng = np.random.default_rng(1)
     ac.reset(x, rng)
-    z = ac._z.copy()
-    a = ac.act(x, rng, sigma_s=0.3)
-    # the option drives with L + sigma_L z, sigma_L = linear_sigma (1) x sigma_s
+    a = ac.act(x, rng, sigma_s=0.01)
+    # the option drives with L + s z, s = linear_sigma whatever sigma_s (> 0) is
+    z = ac._explore / 0.3
     assert np.allclose(a.f, ac.actor.output(x) + (ac.linear + 0.3 * z) @ phi)
-    ac.reset(x, rng)                                          # the first was cut: a new pair
-    z = ac._z.copy()
-    g_plus, e_plus = _option(ac, x, rng, (-0.4, -0.2, -0.1), 0.8)
-    assert np.allclose(e_plus, 0.3 * z) and not ac.linear.any()   # nothing learned after half a pair
-    ac.reset(x, rng)
-    assert np.array_equal(ac._z, z)                           # the same z, the other sign
-    g_minus, e_minus = _option(ac, x, rng, (-0.1, -0.1), -1.0)
-    assert np.allclose(e_minus, -0.3 * z)
-    assert np.allclose(ac.linear, 0.1 * 0.5 * (g_plus - g_minus) * z, rtol=1e-12, atol=0.0)
+    ac.end_option(None)                                       # cut: teaches nothing
+    scores = [0.5, -1.0, 2.0, 0.1]
+    drawn = [_option(ac, x, rng, g) for g in scores[:3]]
+    assert not ac.linear.any()                                # a generation is not complete
+    drawn.append(_option(ac, x, rng, scores[3]))
+    elite = np.array([drawn[2], drawn[0]])                    # the two best scores, 2.0 and 0.5
+    assert np.allclose(ac.linear, 0.75 * elite.mean(axis=0), rtol=1e-12, atol=0.0)
+    assert np.allclose(ac.linear_spread, np.maximum(0.25 * 0.3 + 0.75 * elite.std(axis=0), 0.01))
     # frozen (sigma_s 0): the bare controller is L itself, and an unexplored option credits nothing
-    before = ac.linear.copy()
+    before, spread = ac.linear.copy(), ac.linear_spread.copy()
     ac.reset(x, rng)
     a = ac.act(x, rng, sigma_s=0.0)
     assert np.allclose(a.f, ac.output(x))
-    ac.update(x, a, -1.0, x, terminal_value=1.0)
-    ac.reset(x, rng)
-    _option(ac, x, rng, (0.0,), -1.0)
-    assert np.array_equal(ac.linear, before)
+    for _ in range(4):
+        _option(ac, x, rng, 5.0, sigma_s=0.0)
+    # nor does an option the caller drives with the term unexplored
+    for _ in range(4):
+        ac.reset(x, rng)
+        ac.act(x, rng, sigma_s=0.3, learn_linear=False)
+        assert not ac._explore.any()
+        ac.end_option(5.0)
+    assert np.array_equal(ac.linear, before) and np.array_equal(ac.linear_spread, spread)
 
 
-def test_the_linear_step_is_clipped_and_a_cut_option_teaches_nothing():
-    ac = _ac(0.1)
+def test_the_spread_keeps_its_floor_and_bad_settings_are_refused():
+    ac = _ac(1.0, linear_sigma=0.2, linear_sigma_min=0.15, linear_population=2, linear_elite=1,
+             linear_keep=0.0)
     x = np.zeros(4)
     rng = np.random.default_rng(4)
-    ac.reset(x, rng)
-    _option(ac, x, rng, (0.0,), 50.0)
-    ac.reset(x, rng)
-    _option(ac, x, rng, (0.0,), -50.0)
-    assert np.allclose(ac.linear, 0.1 * ac._z)                 # (G+ - G-)/2 clipped to 1
-    before = ac.linear.copy()
-    ac.reset(x, rng)
-    _option(ac, x, rng, (0.0,), 1.0)                           # a first half ...
-    ac.reset(x, rng)
-    for _ in range(5):                                         # ... then a second cut by the time limit
-        ac.update(x, ac.act(x, rng, 0.5), -1.0, x)
-    ac.reset(x, rng)
-    _option(ac, x, rng, (0.0,), -1.0)                          # a new pair's first half
-    assert np.array_equal(ac.linear, before)
+    best = _option(ac, x, rng, 1.0)
+    _option(ac, x, rng, 0.0)
+    assert np.allclose(ac.linear, best)                       # keep 0: the elite's mean
+    assert np.allclose(ac.linear_spread, 0.15)                # one elite has no spread: the floor
+    with pytest.raises(ValueError, match="linear_elite"):
+        ActorCriticParams(linear_population=2, linear_elite=3)
+    with pytest.raises(ValueError, match="linear_keep"):
+        ActorCriticParams(linear_keep=1.0)
 
 
 def test_no_linear_rate_keeps_chapter_3s_actor():
@@ -159,9 +156,14 @@ def test_linear_term_survives_a_weight_round_trip():
     agent.abort_trial()
     m = agent.current
     m.ac.linear[:] = np.arange(m.ac.linear.size).reshape(m.ac.linear.shape)
+    m.ac.linear_spread[:] = 0.25
     meta, arrays = agent_state(agent)
     back = restore_agent(agent.params, meta, arrays)
     assert np.array_equal(back.modules[agent.goal_cell].ac.linear, m.ac.linear)
+    assert np.array_equal(back.modules[agent.goal_cell].ac.linear_spread, m.ac.linear_spread)
+    bad = dict(arrays, **{f"m{agent.goal_cell}_linear_spread": -np.ones(m.ac.linear.shape)})
+    with pytest.raises(ValueError, match="spread"):
+        restore_agent(agent.params, meta, bad)
     arrays[f"m{agent.goal_cell}_linear"] = np.zeros((3, 3))
     with pytest.raises(ValueError, match="linear term"):
         restore_agent(agent.params, meta, arrays)
@@ -227,6 +229,32 @@ def test_a_route_takes_its_postures_in_order_and_learns_no_upper_level():
     assert not agent.q.q.any() and sorted(agent.modules) == [0, 1]
 
 
+def test_the_final_option_is_scored_by_its_return_as_the_upper_level_sees_it():
+    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(alpha_l=1.0, linear_inputs="pitch"),
+                            hold_learning=True)
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0, head=-0.05))
+    first = agent.current
+    agent.step(obs(0.01, 60.0, -80.0, 20.0, head=0.0))
+    assert not first.ac._explore.any()                           # linear_modules "final": unexplored
+    agent.step(obs(0.02, 12.0, -136.0, 4.0, head=0.1))           # the fold: the final option starts
+    final = agent.current
+    assert final is not first
+    agent.step(obs(0.03, 5.0, -3.0, 1.0, head=0.6))
+    assert final.ac._explore.any()
+    agent.step(obs(0.04, 2.0, -3.0, 1.0, head=0.68, outcome=Outcome.STOOD))
+    # r_X^o since the option started (t = 0.02) plus standing on, 3.0 tau_u, discounted (4.35)
+    r = sum(math.exp(-(t - 0.02)) * 3.0 * y / 0.70 * 0.01 for t, y in ((0.02, 0.6), (0.03, 0.68)))
+    expected = r + math.exp(-0.02) * 3.0
+    assert [g for _, g in final.ac._population] == [pytest.approx(expected)]
+    assert first.ac._population == []
+    # a trial cut by the time limit scores nothing
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0, head=-0.05))
+    agent.step(obs(0.02, 12.0, -136.0, 4.0, head=0.1))
+    agent.step(obs(100.0, 2.0, -3.0, 1.0, head=0.68))
+    assert agent.record.outcome == "time limit" and len(final.ac._population) == 1
+
+
 def test_a_route_must_end_upright_and_match_the_robot():
     with pytest.raises(ValueError, match="upright"):
         HRLParams(route_deg=((10.0, -140.0, 5.0),))
@@ -252,3 +280,18 @@ def test_route_weights_round_trip_through_a_file(tmp_path):
     save_weights(tmp_path / "w.npz", agent, "fp")
     back, _ = load_weights(tmp_path / "w.npz", "fp", ROUTE)
     assert back.params == ROUTE and back.route is not None and back.final_cell == 1
+
+
+def test_a_frozen_agent_drives_with_the_linear_term_unexplored():
+    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(alpha_l=1.0, linear_inputs="pitch"),
+                            hold_learning=True)
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.module(1).ac.linear[:] = 0.2
+    agent.frozen = True
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    cmd = agent.step(obs(0.02, 12.0, -136.0, 4.0, head=0.1))     # the final option, sigma_0 = 0.01 > 0
+    final = agent.current
+    assert agent.goal_cell == 1 and not final.ac._explore.any()
+    x = agent.lower_state(obs(0.02, 12.0, -136.0, 4.0, head=0.1))
+    # the bare L, plus the schedule's own action noise sigma_0 n of at most a few hundredths
+    assert cmd.hip_feedback == pytest.approx(float(final.ac.output(x)[0]), abs=0.05)

@@ -13,6 +13,7 @@ from standup.learning.imitation import (
     TeacherError,
     load_teacher,
     minimum_jerk,
+    route,
     save_teacher,
     seed_q,
     via_point_values,
@@ -63,6 +64,24 @@ def test_extracted_via_points_fit_the_teacher_within_the_tolerance(seed):
         assert np.linalg.norm(fit - teacher.angles, axis=1).max() <= tol * D + 1e-12
         counts.append(len(points))
     assert counts[-1] < counts[0]          # a looser fit needs fewer via-points
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_route_takes_the_first_via_points_extracted_in_time_order(seed):
+    teacher = _teacher(seed=seed)
+    n = len(teacher.t)
+    straight = minimum_jerk(n, {0: teacher.angles[0], n - 1: teacher.angles[-1]})
+    worst = int(np.linalg.norm(straight - teacher.angles, axis=1).argmax())
+    one = route(teacher, 1)
+    # the sample farthest from the straight minimum-jerk motion, in (theta_m, theta1, theta2) deg
+    assert one[-1] == (0.0, 0.0, 0.0) and len(one) == 2
+    assert one[0] == pytest.approx(tuple(np.degrees(teacher.posture(worst))), abs=0.05)
+    two = route(teacher, 2)
+    assert len(two) == 3 and one[0] in two[:2]
+    times = [min(range(n), key=lambda i: np.abs(np.degrees(teacher.posture(i)) - np.array(p)).max()) for p in two[:2]]
+    assert times == sorted(times)
+    with pytest.raises(ValueError, match="n_points"):
+        route(teacher, 0)
 
 
 def test_values_are_the_teachers_discounted_height_reward_and_standing_on():

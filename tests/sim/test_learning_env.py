@@ -73,3 +73,21 @@ def test_no_randomization_keeps_the_configured_robot():
     env.reset()
     assert env.robot.physics.params == before and env.latency == (0, 0)
     assert np.isfinite(env.reset().x).all()
+
+
+def test_a_jittered_start_lies_at_rest_where_the_daemons_reset_leaves_the_robot():
+    env = SimLearningEnv(seed=0, randomization=Randomization(start_jitter_deg=3.0))
+    starts = []
+    for _ in range(4):
+        obs = env.reset()
+        assert obs.t == 0.0 and obs.outcome is None
+        starts.append(np.degrees(obs.x))
+    starts = np.array(starts)
+    # lying on the front (pitch about 106 deg), joints held near straight by the servo, at rest;
+    # not all at one pose
+    assert np.all((starts[:, 0] > 104.0) & (starts[:, 0] < 108.0))
+    assert np.all(np.abs(starts[:, 1:3]) < 12.0) and np.all(np.abs(starts[:, 3:]) < 5.0)
+    assert np.ptp(starts[:, 1]) > 0.05 or np.ptp(starts[:, 2]) > 0.05
+    fixed = SimLearningEnv(seed=0)
+    a, b = fixed.reset(), fixed.reset()
+    assert np.array_equal(a.x[1:3], b.x[1:3])         # no jitter: one pose (the encoders have no noise)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from standup.config import default_path
+from standup.config.loader import ConfigError
 from standup.daemon import traincmd
 from standup.learning import imitation
 from standup.sim_bus.learning_env import SimLearningEnv
@@ -47,3 +48,16 @@ def test_the_shipped_teacher_seeds_the_upper_level_along_its_route():
     with pytest.raises(imitation.TeacherError, match="nope.csv"):
         traincmd.new_agent(dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher="nope.csv")), 0,
                            default_path("train.toml").parent)
+
+
+def test_a_route_config_takes_its_sub_goals_from_the_teachers_via_points(tmp_path):
+    cfg = traincmd.load_train_config(default_path("train-route.toml"))[0]
+    teacher = imitation.load_teacher(default_path("teacher-pd.csv"))
+    assert cfg.agent.route_deg == imitation.route(teacher, 1)
+    agent = traincmd.new_agent(cfg, 0, default_path("train.toml").parent)
+    assert agent.route is not None and not agent.q.q.any()        # "route": no Q seeded
+    # a teacher that cannot be read stops the load naming the file and the key
+    text = default_path("train-route.toml").read_text().replace('teacher = "teacher-pd.csv"', 'teacher = "nope.csv"')
+    (tmp_path / "train.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"train.toml: imitation.teacher: .*nope.csv"):
+        traincmd.load_train_config(tmp_path / "train.toml")
