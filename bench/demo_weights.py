@@ -1,19 +1,25 @@
-"""The demo's bundled weights (config/demo-weights.npz): chosen among the weights `standup train`
-made in the E2b reproduction, by how often they stand the robot up with learning off.
+"""The demo's bundled weights: chosen among the weights `standup train` made in a reproduction,
+by how often they stand the robot up with learning off.
 
-    python bench/demo_weights.py [--eval 20] [--fine-tune 300] [--install]
+    python bench/demo_weights.py [--experiment route|E2b] [--eval 20] [--fine-tune 300] [--install]
 
-1. Candidates: the final and the best weights of every E2b run that reached 10 stand-ups
-   (bench/weights/E2b/seed_S/{checkpoint,best}.npz; checkpoint = final for a finished run).
-2. Each is run frozen (no learning) on the offline simulated robot for `--eval` trials, without
-   exploration noise and with sigma = 0.05 (sec. 3.4's sigma2, the demo's noise); the one with
-   the most stand-ups in both together is chosen; `--install` copies it to
-   config/demo-weights.npz.
-3. `--fine-tune N` (optional): the chosen weights go on learning offline for N trials with sec.
-   3.4's learning parameters (alpha_c = alpha_a = 0.05; eq. 3.21 with sigma1 = 0.3, sigma2 =
-   0.05, m1 = 0, m2 = 150), the schedule of a learning session on the robot, and are evaluated
-   the same way afterwards (runs in bench/runs/demo/, resumable).
-Results go to bench/results/demo_weights.json.
+1. Candidates: the final and the best weights of every run: "route" (the default; the
+   three-link robot) those of `standup train --config config/train-route.toml --out
+   bench/runs/route [--seeds N]` in bench/runs/route/seed_S/{final,best}.npz; E2b (the one-joint
+   robot) those of the E2b reproduction's runs that reached 10 stand-ups,
+   bench/weights/E2b/seed_S/{checkpoint,best}.npz.
+2. Each is run frozen (no learning) on the offline simulated robot for `--eval` trials, each
+   from a start like the daemon's reset, without exploration noise and with sigma = 0.05 (sec.
+   3.4's sigma2, the demo's noise); for the three-link robot also `--eval` trials on robots
+   drawn as in training (config/train-route.toml [randomize]). The one with the most stand-ups
+   in all together is chosen. Never on config/sim-real.toml's robot: that is the transfer test.
+   `--install` copies it to config/demo-weights.npz (route) or config/demo-weights-one-joint.npz
+   (E2b).
+3. `--fine-tune N` (optional, E2b): the chosen weights go on learning offline for N trials with
+   sec. 3.4's learning parameters (alpha_c = alpha_a = 0.05; eq. 3.21 with sigma1 = 0.3,
+   sigma2 = 0.05, m1 = 0, m2 = 150), the schedule of a learning session on the robot, and are
+   evaluated the same way afterwards (runs in bench/runs/demo/, resumable).
+Results go to bench/results/demo_weights.json (route) or demo_weights_E2b.json.
 """
 
 from __future__ import annotations
@@ -37,7 +43,11 @@ from standup.daemon import traincmd  # noqa: E402
 from standup.learning.hierarchy import with_learning_params  # noqa: E402
 from standup.learning.trainer import run_trial  # noqa: E402
 from standup.learning.weights import load_weights, read_weights, write_atomic  # noqa: E402
-from standup.sim_bus.learning_env import SimLearningEnv  # noqa: E402
+from standup.sim_bus.learning_env import Randomization, SimLearningEnv  # noqa: E402
+
+#: Where each experiment's runs keep their weights, and what `--install` replaces.
+SOURCES = {"route": (HERE / "runs" / "route", {"final": "final", "best": "best"}, "demo-weights.npz"),
+           "E2b": (HERE / "weights" / "E2b", {"final": "checkpoint", "best": "best"}, "demo-weights-one-joint.npz")}
 
 
 def session_config(trials: int) -> traincmd.TrainConfig:
@@ -50,15 +60,19 @@ def session_config(trials: int) -> traincmd.TrainConfig:
     return dataclasses.replace(cfg, trials=trials, stop_after_successes=0, agent=agent)
 
 
-def evaluate(path: Path, trials: int, sigma: float, seed: int = 101) -> dict:
+def evaluate(path: Path, trials: int, sigma: float, seed: int = 101,
+             randomization: Randomization | None = None) -> dict:
     """Stand-ups of the weights in `path`, frozen, with exploration noise sigma (sigma0 = 0 for
-    the final sub-goal, as in training)."""
+    the final sub-goal, as in training); the three-link robot from starts like the daemon's
+    reset, or on robots drawn by `randomization`."""
     header, _ = read_weights(path)
     agent, _ = load_weights(path, header["robot_fingerprint"])
     p = agent.params
     with_learning_params(agent, noise=dataclasses.replace(p.noise, sigma0=0.0, sigma1=sigma, sigma2=sigma))
     agent.frozen = True                       # nothing learned across the evaluation's trials
-    env = SimLearningEnv(seed=seed, one_joint=p.one_joint)
+    if randomization is None and not p.one_joint:
+        randomization = Randomization(start_jitter_deg=3.0)
+    env = SimLearningEnv(seed=seed, one_joint=p.one_joint, randomization=randomization)
     outcomes = [run_trial(agent, env).outcome for _ in range(trials)]
     return {"trials": trials, "sigma": sigma, "stood": outcomes.count("stood"),
             "outcomes": {k: outcomes.count(k) for k in sorted(set(outcomes))}}
@@ -66,23 +80,39 @@ def evaluate(path: Path, trials: int, sigma: float, seed: int = 101) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--experiment", choices=sorted(SOURCES), default="route")
     ap.add_argument("--eval", type=int, default=20)
     ap.add_argument("--fine-tune", type=int, default=0)
     ap.add_argument("--install", action="store_true")
     a = ap.parse_args()
+    if a.fine_tune and a.experiment != "E2b":
+        ap.error("--fine-tune is sec. 3.4's schedule for the one-joint weights: use it with --experiment E2b")
     t0 = time.perf_counter()
-    e2b = json.loads((HERE / "results" / "E2b.json").read_text())
-    seeds = [r["seed"] for r in e2b["runs"] if r["trial_of_10th_success"] is not None]
-    candidates = {f"E2b seed {s} {kind}": HERE / "weights" / "E2b" / f"seed_{s}" / f"{f}.npz"
-                  for s in seeds for kind, f in (("final", "checkpoint"), ("best", "best"))}
+    runs, files, target = SOURCES[a.experiment]
+    if a.experiment == "E2b":
+        summary = json.loads((HERE / "results" / "E2b.json").read_text())
+        seeds = [r["seed"] for r in summary["runs"] if r["trial_of_10th_success"] is not None]
+    else:
+        seeds = sorted(int(d.name.split("_")[1]) for d in runs.glob("seed_*") if (d / "final.npz").exists())
+        if not seeds:
+            ap.error(f"no runs in {runs}: make them with standup train --config config/train-route.toml --out {runs}")
+    candidates = {f"{a.experiment} seed {s} {kind}": runs / f"seed_{s}" / f"{f}.npz"
+                  for s in seeds for kind, f in files.items()}
+    randomize = None
+    if a.experiment == "route":
+        randomize = traincmd.load_train_config(default_path("train-route.toml"))[0].randomize
     evals = {}
     for name, path in candidates.items():
-        evals[name] = {"path": str(path.relative_to(HERE.parent)),
-                       "stood": [evaluate(path, a.eval, sigma)["stood"] for sigma in (0.0, 0.05)]}
-        print(f"{name}: {evals[name]['stood'][0]}/{a.eval} without noise, {evals[name]['stood'][1]}/{a.eval} "
-              f"with sigma 0.05", flush=True)
+        stood = [evaluate(path, a.eval, sigma)["stood"] for sigma in (0.0, 0.05)]
+        if randomize is not None:
+            stood.append(evaluate(path, a.eval, 0.0, seed=202, randomization=randomize)["stood"])
+        evals[name] = {"path": str(path.relative_to(HERE.parent)), "stood": stood}
+        print(f"{name}: {stood[0]}/{a.eval} without noise, {stood[1]}/{a.eval} with sigma 0.05"
+              + (f", {stood[2]}/{a.eval} on drawn robots" if randomize is not None else ""), flush=True)
     chosen = max(evals, key=lambda n: sum(evals[n]["stood"]))
-    res: dict = {"eval_trials": a.eval, "sigmas": [0.0, 0.05], "candidates": evals, "chosen": chosen}
+    res: dict = {"experiment": a.experiment, "eval_trials": a.eval,
+                 "columns": ["nominal, sigma 0", "nominal, sigma 0.05"] + (["drawn robots, sigma 0"] if randomize else []),
+                 "candidates": evals, "chosen": chosen}
     if a.fine_tune:
         out = HERE / "runs" / "demo"
         train = traincmd.train_seeds(session_config(a.fine_tune), traincmd.default_path("train.toml"), out, [0], 1,
@@ -95,13 +125,14 @@ def main() -> int:
                             "wall_s": train["wall_s"]}
     res |= {"wall_s": round(time.perf_counter() - t0, 1), "date": dt.date.today().isoformat(),
             "command": "python bench/demo_weights.py " + " ".join(sys.argv[1:])}
-    write_atomic(HERE / "results" / "demo_weights.json", (json.dumps(res, indent=1) + "\n").encode())
+    name = "demo_weights.json" if a.experiment == "route" else f"demo_weights_{a.experiment}.json"
+    write_atomic(HERE / "results" / name, (json.dumps(res, indent=1) + "\n").encode())
     print(f"chosen: {chosen} ({evals[chosen]['path']})")
     if a.fine_tune:
         print(f"fine-tuned with sec. 3.4's schedule: {res['fine_tune']}")
     if a.install:
-        shutil.copy(candidates[chosen], default_path("demo-weights.npz"))
-        print(f"installed: {default_path('demo-weights.npz')}")
+        shutil.copy(candidates[chosen], default_path(target))
+        print(f"installed: {default_path(target)}")
     return 0
 
 

@@ -19,9 +19,9 @@ E7  sec. 4.9: E6 with imitation: the upper level's initial action values from th
 E7r  sec. 4.9 with the via-points as the sub-goals themselves (config/train-route.toml): the
     teacher's first via-point, then upright; the final option's linear term on the pitch learned
     by the cross-entropy method; each trial on a robot drawn anew (masses, friction, the
-    inclinometer, latencies); 1000 trials per run, the 10th stand-up counted in the run. The
-    bundled two-joint weights come from these runs (bench/demo_weights.py). Compared with E7's
-    thesis figure.
+    inclinometer, latencies, the start); 10 runs of up to 1000 trials, a run ends at its 10th
+    stand-up. Compared with E7's thesis figure. The bundled two-joint weights are this config's
+    own 1000-trial run (config/DEMO.md).
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -114,8 +114,9 @@ def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
 def config_for(exp: str) -> traincmd.TrainConfig:
     """The TrainConfig of one experiment: train.toml's (the thesis's sec. 3.3.1 values) with the
     changes each section states (see the module doc)."""
-    if exp == "E7r":
-        return traincmd.load_train_config(default_path("train-route.toml"))[0]
+    if exp == "E7r":   # the config trains the bundled weights on; the experiment ends at the 10th
+        return dataclasses.replace(traincmd.load_train_config(default_path("train-route.toml"))[0],
+                                   stop_after_successes=10)
     if exp in ("E6", "E7"):
         cfg = traincmd.load_train_config(default_path("train-ch4.toml"))[0]
         if exp == "E7":

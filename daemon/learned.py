@@ -1,13 +1,12 @@
 """The learned controller: the hierarchical agent driving the robot from the daemon's loop.
 
-Every tick (1 ms) it applies eq. 3.18, the PD servo toward the current sub-goal plus the
-agent's learned term f(x) + sigma n, with the freshest state estimate (for an agent of the
-one-joint robot of sec. 3.3.2, to the hip; the knee is held straight by a stiff servo); every
-`learning_period` ticks (10 ms, sec. 3.4) it gives the agent an `Observation` and takes the
-next `ServoCommand`, and the agent learns on the way exactly as it does offline
-(learning.trainer). The task rules judge the trial from kinematics: a part touches the ground
-when it is within `contact_height` of the robot's lowest point (flat floor; the real robot
-has no contact sensors).
+Each tick the trial goes through learning.trial's `TrialStepper`, the same one the offline
+environment (sim_bus.learning_env) runs: the task rules judge the tick from kinematics on the
+state estimate; every `learning_period` ticks (10 ms, sec. 3.4), or at once when the rules
+decided the trial, the agent gets an `Observation` and gives the next `ServoCommand`, learning on
+the way exactly as it does offline (learning.trainer); eq. 3.18's servo toward its sub-goal plus
+its learned term runs with the freshest estimate (for an agent of the one-joint robot of sec.
+3.3.2, to the hip; the knee is held straight by a stiff servo).
 
 When the trial ends the controller holds the last posture with the PD servo and says `done`;
 what happens next (bring the robot back to the start, a new trial) is the session's business.
@@ -18,35 +17,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-
 from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Observation, ServoCommand, knee_lock_torque, servo_joint_torque
+from standup.learning.episode import ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent, TrialRecord
-from standup.learning.task import TaskRules, TrialJudge
-
-POINTS = ("toe", "heel", "knee_point", "hip_point", "head")
-
-
-class GroundContacts:
-    """Which parts touch a flat floor, from the posture alone: within `contact_height` (m) of
-    the lowest of the robot's contact points."""
-
-    def __init__(self, kin: Kinematics, contact_height: float = 0.01) -> None:
-        self.kin = kin
-        self.h = contact_height
-        self._fid = [kin.model.getFrameId(n) for n in POINTS]
-
-    def placed(self) -> tuple[bool, bool, bool, bool]:
-        """(foot, knee, hip, head) touching, for the posture `kin` placed last
-        (Kinematics.task_state leaves its frame placements at it): no kinematics pass of its own."""
-        oMf = self.kin.data.oMf
-        z = [float(oMf[f].translation[2]) for f in self._fid]
-        low = min(z) + self.h
-        toe, heel, kn, hp, hd = (v <= low for v in z)
-        return toe or heel, kn, hp, hd
+from standup.learning.task import TaskRules
+from standup.learning.trial import TrialStepper
 
 
 class LearnedController(Controller):
@@ -57,29 +34,29 @@ class LearnedController(Controller):
                  u_max: float = 24.0) -> None:
         self.agent = agent
         self.kin = Kinematics(urdf)
-        self.contacts = GroundContacts(self.kin)
-        self.judge = TrialJudge(rules)
-        self.period = learning_period
-        self.k, self.b, self.u_max = k, b, u_max
-        self.cmd: ServoCommand | None = None
+        self.trial = TrialStepper(self.kin, learning_period, rules, k, b, u_max, agent.params.one_joint)
         self.record: TrialRecord | None = None
-        self._ticks = 0
-        self._t0 = 0.0
+        self._started = False
+
+    @property
+    def cmd(self) -> ServoCommand | None:
+        """The command the servo follows (None before a trial)."""
+        return self.trial.cmd if self._started else None
+
+    @cmd.setter
+    def cmd(self, value: None) -> None:
+        # Only "forget the trial" is allowed from outside: the next tick starts a new one.
+        if value is not None:
+            raise ValueError("LearnedController.cmd: only None (start a new trial at the next tick)")
+        self._started = False
+        self.record = None
 
     # ------------------------------------------------------------------ trial
-    def _observe(self, est: StateEstimate, t: float, outcome=None,
-                 task: tuple[float, float, float] | None = None) -> Observation:
-        """`task`: (theta_m, head, hip heights) of `est` if already computed this tick."""
-        theta_m, head, _ = task or self.kin.task_state(est.pitch, est.hip, est.knee)
-        return Observation(t - self._t0, np.array(est.as_tuple()), theta_m, head, outcome)
-
     def start(self, est: StateEstimate, t: float) -> None:
         """A new trial from where the robot is (the session has put it lying at rest)."""
-        self._t0 = t
-        self._ticks = 0
         self.record = None
-        self.judge.reset()
-        self.cmd = self.agent.start_trial(self._observe(est, t))
+        self._started = True
+        self.trial.hold(self.agent.start_trial(self.trial.begin(est, t)))
 
     @property
     def done(self) -> bool:
@@ -87,27 +64,18 @@ class LearnedController(Controller):
 
     # ------------------------------------------------------------------ every tick
     def compute(self, est: StateEstimate, t: float) -> tuple[float, float]:
-        if self.cmd is None and self.record is None:
+        if not self._started:
             self.start(est, t)
-        self._ticks += 1
-        if self.record is None and self._ticks % self.period == 0:
-            # one kinematics pass for the task rules and the observation
-            task = self.kin.task_state(est.pitch, est.hip, est.knee)
-            outcome = self.judge.update(t - self._t0, task[0], *self.contacts.placed())
-            nxt = self.agent.step(self._observe(est, t, outcome, task))
-            if nxt is None:
-                self.record = self.agent.record
-                # Hold where the trial ended, without the learned term, until the session acts.
-                self.cmd = ServoCommand(est.hip, est.knee)
-            else:
-                self.cmd = nxt
-        c = self.cmd
-        tau_h = servo_joint_torque(c.hip_goal, est.hip, est.hip_rate, c.hip_feedback, self.k, self.b, self.u_max)
-        if self.agent.params.one_joint:
-            # sec. 3.3.2's robot, as learned offline (sim_bus.learning_env): the knee held at 0
-            return tau_h, knee_lock_torque(est.knee, est.knee_rate)
-        return tau_h, servo_joint_torque(c.knee_goal, est.knee, est.knee_rate, c.knee_feedback, self.k, self.b,
-                                         self.u_max)
+        elif self.record is None:
+            obs = self.trial.observe(est, t)
+            if obs is not None:
+                nxt = self.agent.step(obs)
+                if nxt is None:
+                    self.record = self.agent.record
+                    # Hold where the trial ended, without the learned term, until the session acts.
+                    nxt = ServoCommand(est.hip, est.knee)
+                self.trial.hold(nxt)
+        return self.trial.torques(est)
 
     def telemetry(self) -> dict[str, float]:
         c = self.cmd

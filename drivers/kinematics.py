@@ -2,7 +2,9 @@
 and the viewer use: centre-of-mass angle theta_m (Fig. 3.1), head and hip heights.
 
 The robot is placed with its foot centre (midway between the toe and heel frames) at the
-origin, which is where it stands on the ground: heights are then above the foot.
+origin, which is where it stands on the ground: heights are then above the foot. Which parts
+touch the ground comes from the posture alone (`contacts`): a flat floor under the robot's lowest
+point, the parts within `contact_height` of it touching (the real robot has no contact sensors).
 """
 
 from __future__ import annotations
@@ -16,17 +18,25 @@ import pinocchio as pin
 from standup.config import default_path
 
 
-class Kinematics:
-    """theta_m and point heights of a posture (pitch theta0, hip theta1, knee theta2 in rad)."""
+#: The frames that can touch the ground, as (foot: toe, heel), knee, hip, head.
+POINTS = ("toe", "heel", "knee_point", "hip_point", "head")
 
-    def __init__(self, urdf: str | Path | None = None) -> None:
+
+class Kinematics:
+    """theta_m and point heights of a posture (pitch theta0, hip theta1, knee theta2 in rad).
+
+    contact_height: m above the lowest contact point within which a part touches the floor."""
+
+    def __init__(self, urdf: str | Path | None = None, contact_height: float = 0.01) -> None:
         root = pin.JointModelComposite()
         root.addJoint(pin.JointModelPX())
         root.addJoint(pin.JointModelPZ())
         root.addJoint(pin.JointModelRY())
         self.model = pin.buildModelFromUrdf(str(urdf or default_path("robot.urdf")), root)
         self.data = self.model.createData()
-        self._fid = {n: self.model.getFrameId(n) for n in ("toe", "heel", "hip_point", "head")}
+        self._fid = {n: self.model.getFrameId(n) for n in POINTS}
+        self._points = [self._fid[n] for n in POINTS]
+        self.contact_height = contact_height
         self.total_length = self._length()
 
     def theta_m(self, pitch: float, hip: float, knee: float) -> float:
@@ -45,6 +55,15 @@ class Kinematics:
         fx, fz = 0.5 * (toe[0] + heel[0]), 0.5 * (toe[2] + heel[2])
         return (math.atan2(com[0] - fx, com[2] - fz), float(oMf[self._fid["head"]].translation[2] - fz),
                 float(oMf[self._fid["hip_point"]].translation[2] - fz))
+
+    def contacts(self) -> tuple[bool, bool, bool, bool]:
+        """(foot, knee, hip, head) touching a flat floor, for the posture `task_state` placed
+        last (its frame placements): no kinematics pass of its own."""
+        oMf = self.data.oMf
+        z = [float(oMf[f].translation[2]) for f in self._points]
+        low = min(z) + self.contact_height
+        toe, heel, knee, hip, head = (v <= low for v in z)
+        return toe or heel, knee, hip, head
 
     def heights(self, pitch: float, hip: float, knee: float) -> tuple[float, float]:
         """(head, hip) heights in m above the foot centre."""

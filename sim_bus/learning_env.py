@@ -1,10 +1,12 @@
 """The offline learning environment: the simulated robot with the daemon's sensor path
 (sensor models -> state estimator -> kinematics), fast, without a bus.
 
-Each `advance` runs `learning_dt / dt` servo ticks of eq. 3.18 (1 ms each) with the command
-held, then observes (sec. 3.4: servo 1 ms, learning 10 ms). The task rules judge every tick
-from the simulator's contacts. `one_joint` is the robot of sec. 3.3.2 (Fig. 3.8): the knee is
-servoed stiffly to 0 and the learner drives the hip alone.
+A trial goes through learning.trial's `TrialStepper`, the one the daemon runs (daemon/learned.py):
+each `advance` holds the command and runs 1 ms ticks of eq. 3.18 on the state estimate until the
+learner is due (`learning_dt / dt` ticks, sec. 3.4: servo 1 ms, learning 10 ms, or earlier when
+the task rules, judging every tick from kinematics on the estimate, decide the trial).
+`one_joint` is the robot of sec. 3.3.2 (Fig. 3.8): the knee is servoed stiffly to 0 and the
+learner drives the hip alone.
 
 A `TorqueCommand` (the plain actor-critic of sec. 3.3.3) is applied as torques, no servo. Its
 `hip_range` is a software stop in the motor command: beyond the range, the one-sided
@@ -27,9 +29,10 @@ import numpy as np
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
 from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque, servo_joint_torque
-from standup.learning.task import TaskRules, TrialJudge
+from standup.learning.task import TaskRules
+from standup.learning.trial import TrialStepper
 from standup.sim_bus.config import RobotConfig, load_robot_config
-from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
+from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot, Snapshot
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,7 @@ class SimLearningEnv:
     def __init__(self, robot_config: RobotConfig | None = None, seed: int = 0, one_joint: bool = False,
                  learning_dt: float = 0.01, rules: TaskRules = TaskRules(),
                  servo_k: float = SERVO_K, servo_b: float = SERVO_B, velocity_cutoff_hz: float = 80.0,
-                 max_trial_time: float = 60.0, randomization: Randomization | None = None,
+                 randomization: Randomization | None = None,
                  sensor_latency_ticks: int = 0, command_latency_ticks: int = 0) -> None:
         self.cfg = robot_config or load_robot_config()
         self.robot = SimRobot(self.cfg, seed=seed)
@@ -108,35 +111,40 @@ class SimLearningEnv:
         self.u_max = self.cfg.torque_limit
         self.kin = Kinematics(self.cfg.model.path)  # type: ignore[union-attr]
         self.estimator = StateEstimator(self.dt, self.cfg.sensors.encoder.counts_per_rev, velocity_cutoff_hz)
-        self.judge = TrialJudge(rules)
-        self.max_trial_time = max_trial_time
+        self.trial = TrialStepper(self.kin, self.ticks, rules, servo_k, servo_b, self.u_max, one_joint)
         self.k_tick = 0
 
-    def reset(self) -> Observation:
+    def reset(self, start: Snapshot | None = None) -> Observation:
         """A new trial from the lying robot at rest. With `Randomization.start_jitter_deg`, from
         where a reset like the daemon's leaves it (daemon/session.py: the PD servo's goals move
         at RESET_SPEED from where the joints are to straight, then hold them until at rest):
         here from up to that many degrees off the joints' angles, then START_HOLD_S straight.
         Why: the daemon's resets left the nominal robot 0.4-0.6 deg in pitch and 0.5-0.9 deg in
-        the joints from the settled pose offline trials started from, and a stand-up learned
-        from that one exact start stood 2 of 5 trials from the daemon's."""
+        the joints from the settled pose offline trials started from, and the stand-up's outcome
+        is chaotic in small changes (docs/DESIGN.md): learning from one exact start learns that
+        start. `start`: from exactly there instead (SimRobot.snapshot; the robot's parameters
+        stay as they are)."""
         r = self.randomization
-        if r is not None:
+        if r is not None and start is None:
             r.draw(self.robot, self._masses0, self._rng)
             self.latency = r.latencies(self._rng)
-        self.robot.reset()
         self._samples.clear()
         self._torques.clear()
-        if self.one_joint:
-            self._settle_locked()
-        elif r is not None and r.start_jitter_deg > 0.0:
-            self._reset_like_the_daemon(r.start_jitter_deg)
+        if start is not None:
+            self.robot.restore(start)
+        else:
+            self.robot.reset()
+            if self.one_joint:
+                self._settle_locked()
+            elif r is not None and r.start_jitter_deg > 0.0:
+                self._reset_like_the_daemon(r.start_jitter_deg)
         self.estimator.reset()
-        self.judge.reset()
         self.k_tick = 0
-        self.t0 = self.robot.physics.t
         self._sense()
-        return self._observe()
+        return self.trial.begin(self._estimate(), self.robot.physics.t)
+
+    def _estimate(self):
+        return self.estimator.estimate(self.k_tick)
 
     def _reset_like_the_daemon(self, jitter_deg: float) -> None:
         self.estimator.reset()
@@ -207,26 +215,19 @@ class SimLearningEnv:
 
     def advance(self, command: Command) -> Observation:
         c = command
-        outcome = None
-        ph = self.robot.physics
-        # Contacts are judged every tick; theta_m (a whole-body sum) once per learning step.
-        theta_m = ph.theta_m()
+        trial = self.trial
+        if trial.outcome is not None:
+            raise RuntimeError("SimLearningEnv.advance: the trial is decided (reset for a new one)")
+        trial.hold(c)
         torque = isinstance(c, TorqueCommand)
-        judge = self.judge.update
-        for _ in range(self.ticks):
+        ph = self.robot.physics
+        est = self._estimate()
+        while True:
             if torque:
                 self._tick_torque(c)
             else:
-                self._tick(c.hip_goal, c.knee_goal, c.hip_feedback, c.knee_feedback)
-            outcome = judge(ph.t, theta_m, *ph.touching())
-            if outcome is not None:
-                break
-        return self._observe(outcome)
-
-    def _observe(self, outcome=None) -> Observation:
-        e = self.estimator
-        pitch = e.pitch
-        hip, knee = e.hip.angle_last, e.knee.angle_last
-        x = np.array((pitch, hip, knee, e.pitch_rate, e.hip.rate, e.knee.rate))
-        theta_m, head, _ = self.kin.task_state(pitch, hip, knee)
-        return Observation(self.robot.physics.t - self.t0, x, theta_m, head, outcome)
+                self._step(*trial.torques(est))
+            est = self._estimate()
+            obs = trial.observe(est, ph.t)
+            if obs is not None:
+                return obs

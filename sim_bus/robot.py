@@ -8,8 +8,10 @@ rules. Joint order in every public call is (hip theta1, knee theta2), the thesis
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +50,18 @@ class GroundTruth:
         return (c["toe"] or c["heel"], c["knee_point"], c["hip_point"], c["head"])
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything that makes the simulated robot's next ticks what they are: the physics state,
+    time and contact anchors, and the sensors (filters and noise generator). `SimRobot.restore`
+    on a robot of the same config continues exactly where `snapshot` was taken."""
+
+    state: tuple[float, ...]
+    t: float
+    anchors: dict[str, tuple[bool, float]]
+    sensors: Any
+
+
 class SimRobot:
     """The simulated robot. `seed` fixes the sensor noise; the physics is deterministic."""
 
@@ -74,6 +88,21 @@ class SimRobot:
             c = self.physics.contacts[name]
             c.active, c.anchor = anchor is not None, anchor or 0.0
         self.sensors.reset(self.physics.q[2], self.physics.v[2])
+
+    def snapshot(self) -> Snapshot:
+        ph = self.physics
+        return Snapshot(tuple(ph._state.tolist()), ph.t, {n: (c.active, c.anchor) for n, c in ph.contacts.items()},
+                        copy.deepcopy(self.sensors))
+
+    def restore(self, snap: Snapshot) -> None:
+        """Continue from `snap` (taken on a robot of the same config and parameters)."""
+        ph = self.physics
+        ph._state[:] = snap.state
+        ph.t = snap.t
+        for name, (active, anchor) in snap.anchors.items():
+            c = ph.contacts[name]
+            c.active, c.anchor = active, anchor
+        self.sensors = copy.deepcopy(snap.sensors)
 
     def set_state(self, q: list[float], v: list[float] | None = None) -> None:
         """Place the robot: q = [x, z, pitch, hip, knee] (rad, m), v likewise (default 0)."""

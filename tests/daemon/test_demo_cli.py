@@ -42,7 +42,7 @@ def test_demo_runs_learning_trials_with_the_bundled_weights(tmp_path):
     # the bundled learner, trained offline by `standup train`
     header, _ = read_weights(default_path("demo-weights.npz"))
     assert header["agent"]["trials"] >= 100 and header["agent"]["successes"] >= 1
-    assert "demo-weights.npz" in out and "one-joint" in out
+    assert "demo-weights.npz" in out and "two-joint" in out
     live = [line for line in out.splitlines() if re.match(r"trial +\d+:", line)]
     assert [line.split(":")[0] for line in live] == ["trial   1", "trial   2"]
     [session] = list((tmp_path / "demo" / "sessions").iterdir())

@@ -44,7 +44,7 @@ def test_experiment_config_builds_and_steps(exp):
         # the teacher's first via-point (its fold), then upright; the final option's linear term
         assert p.route_deg[-1] == (0.0, 0.0, 0.0) and len(p.route_deg) == 2
         assert p.route_deg[0][1] < -100.0 and p.linear_modules == "final" and p.actor_critic.alpha_l > 0.0
-        assert cfg.randomize.mass > 0.0 and cfg.stop_after_successes == 0 and cfg.target == 10
+        assert cfg.randomize.mass > 0.0 and cfg.stop_after_successes == 10
         return
     if exp in ("E1", "E1cell", "E1r15", "E1r20"):
         assert agent.grid.shape == (4, 4, 2) and not cfg.one_joint

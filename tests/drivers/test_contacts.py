@@ -1,13 +1,12 @@
-"""The learned controller's ground contacts read the frame placements task_state leaves behind:
-the same answer as a kinematics pass of their own, for any posture."""
+"""Ground contacts from kinematics read the frame placements task_state leaves behind: the same
+answer as a kinematics pass of their own, for any posture."""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from standup.daemon.learned import POINTS, GroundContacts
-from standup.drivers.kinematics import Kinematics
+from standup.drivers.kinematics import POINTS, Kinematics
 
 
 def own_pass(kin: Kinematics, pitch: float, hip: float, knee: float, h: float = 0.01):
@@ -21,14 +20,13 @@ def own_pass(kin: Kinematics, pitch: float, hip: float, knee: float, h: float = 
 
 def test_contacts_after_task_state_equal_their_own_kinematics_pass():
     kin = Kinematics()
-    contacts = GroundContacts(kin)
     rng = np.random.default_rng(3)
     seen = set()
     postures = [(np.radians(90.0), 0.0, 0.0), (0.0, 0.0, 0.0), (np.radians(-90.0), 0.0, 0.0)]
     postures += [tuple(x) for x in rng.uniform([-np.pi, -2.6, -2.6], [np.pi, 2.6, 2.6], size=(300, 3))]
     for pitch, hip, knee in postures:
         kin.task_state(pitch, hip, knee)
-        got = contacts.placed()
+        got = kin.contacts()
         assert got == own_pass(kin, pitch, hip, knee)
         seen.add(got)
     assert len(seen) >= 4            # the postures touch the floor in different ways
