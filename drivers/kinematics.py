@@ -65,6 +65,14 @@ class Kinematics:
         toe, heel, knee, hip, head = (v <= low for v in z)
         return toe or heel, knee, hip, head
 
+    def clear(self, height: float) -> tuple[bool, bool]:
+        """(hip, head) more than `height` (m) above the lowest contact point, for the posture
+        `task_state` placed last: off the ground beyond what a sensor's error could make them."""
+        oMf = self.data.oMf
+        z = [float(oMf[f].translation[2]) for f in self._points]
+        low = min(z) + height
+        return z[3] > low, z[4] > low
+
     def heights(self, pitch: float, hip: float, knee: float) -> tuple[float, float]:
         """(head, hip) heights in m above the foot centre."""
         _, head, hip_height = self.task_state(pitch, hip, knee)

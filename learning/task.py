@@ -8,7 +8,12 @@ behind the bus and the real robot (whose contacts come from kinematics).
   was terminated"): a touchdown of the hip or the head after the robot has risen. Risen means
   theta_m below `risen_theta_m` with hip and head both off the ground. A head or hip that stays
   on the ground from the start is a prop, not a fall: the stand-up begins by pressing the head
-  on the floor.
+  on the floor. Risen and touchdown read each part with hysteresis: it touches within the
+  contact height of the lowest point, and has left the ground only once it is more than
+  `lift_height` above it (`clear`). Why: the real robot's contacts come from kinematics on the
+  measured angles, and a pitch bias of 1.5 deg puts the propping head 18 mm off the floor in
+  the estimate; with one threshold, sensor noise on that edge read as a lift-off and a
+  touchdown, a "fall" 0.45 s into trials the robot was still rising (bench/RESULTS.md, frozen).
 - Jump: no part touching the ground for longer than `max_airborne` (acrobatic flips are not a
   stand-up; docs/DESIGN.md). 0.2 s: early exploring trials on our robot hop, with longest flights of
   47 ms (median) to 154 ms (worst of 80 trials); a flip needs several times that.
@@ -35,6 +40,7 @@ class TaskRules:
     upright_theta_m: float = math.radians(10.0)   # rad
     hold_time: float = 2.0                        # s
     max_airborne: float = 0.2                     # s
+    lift_height: float = 0.04                     # m: a 3.3-deg pitch error over the robot's 0.7 m
 
 
 class TrialJudge:
@@ -46,22 +52,28 @@ class TrialJudge:
 
     def reset(self) -> None:
         self.risen = False
-        self._hip_down = self._head_down = True     # a trial starts lying
+        self._hip_up = self._head_up = False        # a trial starts lying
         self._airborne_since: float | None = None
         self._upright_since: float | None = None
         self.outcome: Outcome | None = None
 
-    def update(self, t: float, theta_m: float, foot: bool, knee: bool, hip: bool, head: bool) -> Outcome | None:
-        """t in s, theta_m in rad, and whether each part touches the ground now."""
+    def update(self, t: float, theta_m: float, foot: bool, knee: bool, hip: bool, head: bool,
+               clear: tuple[bool, bool] | None = None) -> Outcome | None:
+        """t in s, theta_m in rad, and whether each part touches the ground now. `clear`: whether
+        the hip and the head are more than `lift_height` off the ground (kinematics on measured
+        angles, drivers.kinematics.Kinematics.clear); None: whenever they do not touch (exact
+        contacts, as a simulator's)."""
         if self.outcome is not None:
             return self.outcome
         r = self.rules
-        touchdown = (hip and not self._hip_down) or (head and not self._head_down)
-        self._hip_down, self._head_down = hip, head
+        hip_clear, head_clear = clear if clear is not None else (not hip, not head)
+        touchdown = (hip and self._hip_up) or (head and self._head_up)
+        self._hip_up = not hip and (self._hip_up or hip_clear)
+        self._head_up = not head and (self._head_up or head_clear)
         if self.risen and touchdown:
             self.outcome = Outcome.FELL
             return self.outcome
-        if theta_m < r.risen_theta_m and not hip and not head:
+        if theta_m < r.risen_theta_m and hip_clear and head_clear:
             self.risen = True
         if foot or knee or hip or head:
             self._airborne_since = None

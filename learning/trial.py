@@ -41,6 +41,9 @@ class TaskKinematics(Protocol):
     def contacts(self) -> tuple[bool, bool, bool, bool]:
         """(foot, knee, hip, head) touching a flat floor, in the posture task_state placed last."""
 
+    def clear(self, height: float) -> tuple[bool, bool]:
+        """(hip, head) more than `height` (m) off the floor, in that posture."""
+
 
 class TrialStepper:
     """The task rules, the learner's cadence and eq. 3.18's servo for one trial at a time.
@@ -87,7 +90,9 @@ class TrialStepper:
             return None
         self._since += 1
         task = self.kin.task_state(est.pitch, est.hip, est.knee)
-        self.outcome = self.judge.update(t - self._t0, task[0], *self.kin.contacts())
+        kin = self.kin
+        self.outcome = self.judge.update(t - self._t0, task[0], *kin.contacts(),
+                                         clear=kin.clear(self.judge.rules.lift_height))
         if self.outcome is None and self._since < self.period:
             return None
         return self._observation(est, t, task)

@@ -30,3 +30,22 @@ def test_contacts_after_task_state_equal_their_own_kinematics_pass():
         assert got == own_pass(kin, pitch, hip, knee)
         seen.add(got)
     assert len(seen) >= 4            # the postures touch the floor in different ways
+
+
+def test_the_propping_head_is_not_clear_of_the_ground_with_a_biased_pitch():
+    """The prop (foot and head on the floor) as kinematics on a pitch 2 deg off sees it: the
+    head within the clearance of the lowest point, though perhaps past the contact height."""
+    kin = Kinematics()
+    hip = np.radians(-120.0)
+    # the pitch that puts the head and the toe at one height, by bisection
+    lo, hi = np.radians(0.0), np.radians(179.0)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        kin.task_state(mid, hip, 0.0)
+        z = {n: float(kin.data.oMf[kin.model.getFrameId(n)].translation[2]) for n in POINTS}
+        lo, hi = (mid, hi) if z["head"] > z["toe"] else (lo, mid)
+    for bias in np.radians([-2.0, 0.0, 2.0]):
+        kin.task_state(mid + bias, hip, 0.0)
+        assert kin.clear(0.04)[1] is False
+    kin.task_state(0.0, 0.0, 0.0)                    # upright: hip and head far off the floor
+    assert kin.clear(0.04) == (True, True) and kin.contacts() == (True, False, False, False)

@@ -57,3 +57,27 @@ def test_leaving_the_ground_is_a_jump():
     assert feed(j, [(D(80), False, True, False, True)] * 100) is None       # lying on knee and head
     assert feed(j, [(D(70), False, False, False, False)] * 50) is None      # 49 ms in the air
     assert feed(j, [(D(70), False, False, False, False)] * 2) is Outcome.JUMPED
+
+
+def test_a_part_on_the_contact_edge_neither_rises_nor_falls():
+    """Kinematics on a biased, noisy pitch: the propping head flickers between touching and not,
+    never clear of the ground. That is neither a rise nor, after one, a fall."""
+    j = TrialJudge()
+    rng = __import__("random").Random(4)
+    for i in range(2000):
+        head = rng.random() < 0.5
+        assert j.update(i * DT, D(98 - i * 0.04), True, False, False, head, clear=(True, False)) is None
+    assert not j.risen
+    # the head clear: risen; it comes back to the floor through the band: one fall
+    assert j.update(2.0, D(20), True, False, False, False, clear=(True, True)) is None and j.risen
+    assert j.update(2.001, D(25), True, False, False, False, clear=(True, False)) is None
+    assert j.update(2.002, D(30), True, False, False, True, clear=(True, False)) is Outcome.FELL
+
+
+def test_clear_of_the_ground_is_remembered_until_the_next_touch():
+    j = TrialJudge()
+    j.update(0.0, D(30), True, False, False, False, clear=(True, True))
+    assert j.risen
+    for i in range(1, 100):          # the hip dips into the band and out, never touching
+        assert j.update(i * DT, D(20), True, False, False, False, clear=(i % 2 == 0, True)) is None
+    assert j.update(0.1, D(40), True, False, True, False, clear=(False, True)) is Outcome.FELL
