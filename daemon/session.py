@@ -21,6 +21,9 @@ Files, one directory per session, `<sessions_dir>/<UTC time>/`:
                        "aborted" and the reason
     checkpoint-NNNNNN.npz  the learner after trial NNNNNN (learning.weights, atomic), every
                        `checkpoint_every` trials and at the end; the newest `keep_checkpoints`
+    best.npz           the best weights the session's guard has seen (daemon/guard.py), when
+                       they are not the ones it started from; rows carry the guard's decisions
+                       ("guard": start rate, best, fallback; summary.json's end: end on best)
     summary.json       at the end of each run: counts, stand-ups, how it ended, recordings
 The .rrd: the daemon writes one recording per run (daemon/telemetry.py); a session does not
 write a second one (that would double the telemetry's work on the robot's computer) but
@@ -56,8 +59,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from standup.daemon.config import LearningConfig
 from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
+from standup.daemon.guard import SessionGuard
 from standup.daemon.learned import LearnedController, LearnerStore
 from standup.daemon.loop import RequestError, TickSnapshot
 from standup.daemon.states import State
@@ -391,6 +397,7 @@ class LearningSession:
         self._trial_tick = self._trial_wall = 0.0
         self._reset_t0 = 0.0
         self._reset_s = 0.0
+        self.guard: SessionGuard | None = None
 
     # ------------------------------------------------------------------ control thread
     def begin(self, active: Controller, k: int, t: float) -> None:
@@ -406,16 +413,25 @@ class LearningSession:
             raise RequestError("the loaded learner changed since the command was checked; start again")
         self.agent.abort_trial()     # one cut short by a controller switch learns nothing more (as in save)
         c = self.cfg
+        ac = self.agent.params.actor_critic
         with_learning_params(
             self.agent,
-            actor_critic=dataclasses.replace(self.agent.params.actor_critic, alpha_c=c.alpha_c, alpha_a=c.alpha_a),
+            actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,
+                                             linear_sigma_min=min(ac.linear_sigma_min, c.linear_spread)),
             noise=dataclasses.replace(self.agent.params.noise, sigma1=c.sigma1, sigma2=c.sigma2, m1=c.m1, m2=c.m2))
+        for m in self.agent.modules.values():      # the linear term explores at most linear_spread
+            np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
         self.agent.frozen = not c.learn
         if self.p.resumed_from is None:
             # m1, m2 of eq. 3.21 count this session's trials (sec. 3.4), as standup train --init does.
             self.agent.trials = self.agent.successes = 0
         else:
             store.install(self.learned, self.p.resumed_from, self.p.header or {})
+        if c.learn and c.guard_window:
+            # A resumed session's guard starts from the checkpoint it resumes (the best weights
+            # of the run before are in its best.npz).
+            self.guard = SessionGuard(c.guard_window, c.guard_margin, c.guard_shrink)
+            self.guard.start(self.agent)
         store.session = self.directory.name
         self.learned.cmd, self.learned.record = None, None
         self._wall0 = time.time()
@@ -439,6 +455,10 @@ class LearningSession:
         if not self.learned.done:
             return None
         row = self._row(snap, dataclasses.asdict(self.learned.record))
+        if self.guard is not None:
+            decision = self.guard.after_trial(self.agent, row["outcome"] == "stood")
+            if decision is not None:
+                row["guard"] = self._apply(decision)
         self._record(row)
         if self.agent.trials % self.cfg.checkpoint_every == 0:
             self._checkpoint()
@@ -463,6 +483,8 @@ class LearningSession:
         self.learned.cmd, self.learned.record = None, None
         if self.end is None:
             self.end = {"outcome": outcome, "reason": reason}
+        if self.guard is not None and (decision := self.guard.finish(self.agent)) is not None:
+            self.end["guard"] = self._apply(decision)
         self._checkpoint()       # the final one (same name as a periodic one of the same trial: replaced, equal)
         k = snap.readings.k if snap is not None else None
         summary = self._summary(k)
@@ -488,6 +510,10 @@ class LearningSession:
                                "reset": self.reset.describe()}
         if self.writer is not None:
             out["writer"] = {"done": self.writer.done, "errors": self.writer.errors[-3:]}
+        if self.guard is not None:
+            g = self.guard
+            out["guard"] = {"rate": g.rate, "best_rate": g.best_rate, "best_trial": g.best_trial,
+                            "fallbacks": g.fallbacks, "noise_scale": g.noise_scale}
         return out
 
     # ------------------------------------------------------------------ internals (control thread)
@@ -495,6 +521,23 @@ class LearningSession:
         self.reset = ResetController(self.cfg, self.learned.kin)
         self.controller, self.phase = self.reset, State.RESETTING
         self._reset_t0 = t
+
+    def _apply(self, decision) -> dict[str, Any]:
+        """Drive with the agent the guard gave (a fallback); keep its best weights on disk."""
+        info = decision.info
+        if decision.agent is not None:
+            self.agent = self.learned.agent = decision.agent
+            log.warning("learning session %s: %s", self.directory.name, info)
+        elif info["event"] == "best":
+            self._write_best()
+        return info
+
+    def _write_best(self) -> None:
+        meta, arrays = self.guard.best
+        path, params, fp = self.directory / "best.npz", self.agent.params, self.store.fingerprint
+        extra = {"session": self.directory.name, "source": self.p.source.get("path"),
+                 "rate": self.guard.best_rate, "window": self.guard.window}
+        self.writer.put(lambda: save_state(path, params, meta, arrays, fp, extra))
 
     def _finish(self, outcome: str, reason: str) -> None:
         self.end = {"outcome": outcome, "reason": reason}

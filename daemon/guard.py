@@ -1,0 +1,106 @@
+"""The learning session's guard: learning on the robot keeps what it started with.
+
+Sec. 3.4's schedule (sigma1 = 0.3, alpha = 0.05) can take a working controller apart before it
+improves it, and on a real robot every fall is wear. The guard watches the session's rolling
+stand-up rate, the share of the last `window` trials that stood, and:
+
+- keeps the best weights seen: at first the weights the session started from, credited with the
+  first full window's rate (those trials were run by them, learning); afterwards the weights at
+  the end of any window whose rate beats the best rate so far;
+- falls back to them when the rate drops more than `margin` below the best rate: the learner's
+  networks, linear terms, action values and velocity memories become the best's again (the
+  session's trial and stand-up counts and the random stream go on), the exploration noise
+  (sigma1, sigma2 of eq. 3.21) is multiplied by `shrink` (0: learning goes on without noise),
+  and the window starts afresh, so the next judgement is of the restored weights;
+- at the session's end installs the best weights if the last window fell below the best rate.
+
+Each decision is returned as a dict the session puts in the trial's row (trials.jsonl), and so
+in the Zenoh `trial` stream and the Rerun recording's events/trial.
+
+Pure logic on the agent, no I/O: the state copies run on the control thread between trials
+(learning.hierarchy.agent_state, as a checkpoint).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from standup.learning.hierarchy import HierarchicalAgent, agent_state, restore_agent, with_learning_params
+
+
+@dataclass
+class Decision:
+    """What the guard did after a trial: `info` for the trial's row; `agent`, when it fell back,
+    the learner to drive with from now on."""
+
+    info: dict[str, Any]
+    agent: HierarchicalAgent | None = None
+
+
+class SessionGuard:
+    """Args: window: trials in the rolling stand-up rate. margin: fall back when the rate is
+    more than this below the best (0-1). shrink: the noise's factor at each fallback (0-1)."""
+
+    def __init__(self, window: int, margin: float, shrink: float) -> None:
+        if window < 1 or not 0.0 <= margin <= 1.0 or not 0.0 <= shrink <= 1.0:
+            raise ValueError(f"SessionGuard: expected window >= 1, margin and shrink in [0, 1], "
+                             f"got {window}, {margin}, {shrink}")
+        self.window, self.margin, self.shrink = window, margin, shrink
+        self.outcomes: deque[bool] = deque(maxlen=window)
+        self.best_rate: float | None = None
+        self.best_trial = 0                     # the session trial count the best weights had
+        self.best: tuple[dict, dict[str, np.ndarray]] | None = None
+        self.fallbacks = 0
+        self.noise_scale = 1.0
+
+    def start(self, agent: HierarchicalAgent) -> None:
+        """The session begins: the weights it starts from are the first best."""
+        self.best = agent_state(agent)
+        self.best_trial = agent.trials
+
+    @property
+    def rate(self) -> float | None:
+        """The rolling stand-up rate, once the window is full."""
+        return sum(self.outcomes) / self.window if len(self.outcomes) == self.window else None
+
+    def after_trial(self, agent: HierarchicalAgent, stood: bool) -> Decision | None:
+        self.outcomes.append(stood)
+        rate = self.rate
+        if rate is None:
+            return None
+        if self.best_rate is None:               # the first full window: the start's own rate
+            self.best_rate = rate
+            return Decision({"event": "start rate", "rate": rate, "window": self.window})
+        if rate > self.best_rate:
+            self.best_rate, self.best, self.best_trial = rate, agent_state(agent), agent.trials
+            return Decision({"event": "best", "rate": rate, "trial": agent.trials})
+        if rate < self.best_rate - self.margin:
+            return self._fall_back(agent, rate, "fallback")
+        return None
+
+    def finish(self, agent: HierarchicalAgent) -> Decision | None:
+        """The session ends (between trials): the best weights, if the last window fell below."""
+        rate = self.rate
+        if self.best_rate is None or rate is None or rate >= self.best_rate or self.best_trial == agent.trials:
+            return None
+        return self._fall_back(agent, rate, "end on best")
+
+    def _fall_back(self, agent: HierarchicalAgent, rate: float, event: str) -> Decision:
+        meta, arrays = self.best
+        new = restore_agent(agent.params, meta, arrays)
+        new.trials, new.successes, new.rng, new.frozen = agent.trials, agent.successes, agent.rng, agent.frozen
+        self.outcomes.clear()
+        info = {"event": event, "rate": rate, "best_rate": self.best_rate, "best_trial": self.best_trial}
+        if event == "fallback":
+            self.fallbacks += 1
+            self.noise_scale *= self.shrink
+            noise = new.params.noise
+            with_learning_params(new, noise=dataclasses.replace(
+                noise, sigma1=noise.sigma1 * self.shrink, sigma2=noise.sigma2 * self.shrink))
+            info |= {"fallbacks": self.fallbacks, "noise_scale": self.noise_scale}
+        return Decision(info, new)

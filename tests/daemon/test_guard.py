@@ -1,0 +1,127 @@
+"""The learning session's guard (daemon/guard.py): the best weights kept, a fallback to them
+when the stand-up rate drops, the noise shrunk, each decision in the trial's row. On a real
+agent, then through a session on the simulated robot's bus whose learner is made to degrade."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from standup.config import default_path
+from standup.daemon.config import LearningConfig
+from standup.daemon.guard import SessionGuard
+from standup.daemon.learned import LearnerStore
+from standup.daemon.session import LearningSession, prepare_session
+from standup.daemon.states import State
+from standup.daemon.trials import SessionRunner
+from standup.learning.hierarchy import agent_state
+from standup.learning.weights import load_weights, read_weights
+from tests.daemon.conftest import request, run_ticks
+
+
+def demo_agent():
+    path = default_path("demo-weights.npz")
+    return load_weights(path, read_weights(path)[0]["robot_fingerprint"])[0]
+
+
+def actor_weights(agent) -> dict[str, np.ndarray]:
+    return {k: v for k, v in agent_state(agent)[1].items() if k.endswith(("_weights", "_linear"))}
+
+
+def test_the_guard_credits_the_start_keeps_a_better_window_and_falls_back_to_it():
+    agent = demo_agent()
+    g = SessionGuard(window=4, margin=0.25, shrink=0.5)
+    g.start(agent)
+    start = actor_weights(agent)
+    decisions = [g.after_trial(agent, s) for s in (True, True, False, True)]
+    assert decisions[:3] == [None, None, None] and decisions[3].info == {"event": "start rate", "rate": 0.75, "window": 4}
+    # learning changes the weights; a better window makes them the best
+    first = next(iter(agent.modules.values()))
+    first.ac.linear += 0.5
+    assert [g.after_trial(agent, True) for _ in range(2)] == [None, None]    # 0.75 twice: no better
+    d = g.after_trial(agent, True)
+    assert d.info["event"] == "best" and d.info["rate"] == 1.0 and d.agent is None
+    better = actor_weights(agent)
+    assert any(not np.array_equal(better[k], start[k]) for k in start)
+    # then they go bad: two falls in four is more than 0.25 below 1.0
+    first.ac.linear -= 3.0
+    agent.trials, agent.successes = 40, 12
+    sigma1 = agent.params.noise.sigma1
+    assert g.after_trial(agent, False) is None                        # 0.75: within the margin
+    d = g.after_trial(agent, False)
+    assert d.info["event"] == "fallback" and d.info["rate"] == 0.5 and d.info["best_rate"] == 1.0
+    new = d.agent
+    assert all(np.array_equal(actor_weights(new)[k], better[k]) for k in better)    # the best's, exactly
+    assert (new.trials, new.successes, new.rng) == (40, 12, agent.rng)               # the session's counts go on
+    assert new.params.noise.sigma1 == pytest.approx(0.5 * sigma1) and d.info["noise_scale"] == 0.5
+    assert g.rate is None                                             # a fresh window judges the restored weights
+    assert g.finish(new) is None                                      # no full window since
+
+
+def test_the_guard_ends_a_session_on_its_best_weights_when_the_last_window_fell_below():
+    agent = demo_agent()
+    g = SessionGuard(window=2, margin=1.0, shrink=1.0)              # never a fallback during the session
+    agent.trials = 0                                                # a session counts from 0
+    g.start(agent)
+    start = actor_weights(agent)
+    g.after_trial(agent, True), g.after_trial(agent, True)          # the start stands 2 of 2
+    next(iter(agent.modules.values())).ac.linear += 1.0
+    agent.trials = 9
+    g.after_trial(agent, False), g.after_trial(agent, True)         # 0.5
+    d = g.finish(agent)
+    assert d.info["event"] == "end on best" and d.info["best_trial"] == 0
+    assert all(np.array_equal(actor_weights(d.agent)[k], start[k]) for k in start)
+    assert d.agent.params.noise == agent.params.noise               # the end shrinks nothing
+
+
+@pytest.mark.parametrize("bad", [dict(window=0), dict(margin=1.5), dict(shrink=-0.1)])
+def test_a_guard_with_impossible_settings_is_refused(bad):
+    with pytest.raises(ValueError, match="SessionGuard"):
+        SessionGuard(**({"window": 4, "margin": 0.2, "shrink": 0.5} | bad))
+
+
+@pytest.mark.timeout(600)
+def test_a_session_whose_learner_degrades_returns_to_its_best_weights(hil, tmp_path):
+    """The bundled weights in a learning session on the simulated robot through the bus; after
+    the 5th trial their final module's linear term (4.41) flips sign, as a runaway learning step
+    would leave it. The guard falls back to the weights the session started with and the trials
+    after it stand again; its decisions reach the session's listeners (the Zenoh `trial` stream
+    and the Rerun recording's events) in the rows."""
+    spine, sim = hil()
+    run_ticks(spine, 200, until=lambda s: s.state is State.IDLE)
+    store = LearnerStore(default_path("robot.toml"))
+    store.load(default_path("demo-weights.npz"), spine.controller)
+    source = actor_weights(store.controller.agent)
+    cfg = LearningConfig(sessions_dir=str(tmp_path / "sessions"), sigma1=0.0, sigma2=0.0, m1=0, m2=1,
+                         stop_after_successes=0, guard_window=4, guard_margin=0.25, guard_shrink=0.5)
+    session = LearningSession(prepare_session(store, cfg), store, cfg, trials=12)
+    runner = SessionRunner(spine)
+    spine.on_tick.append(runner.on_tick)
+    published, at_fallback = [], []
+
+    def listen(row):                      # on the control thread, between trials
+        published.append(row)
+        if row.get("guard", {}).get("event") == "fallback":
+            at_fallback.append(actor_weights(store.controller.agent))
+        if row["trial"] == 5:
+            for m in store.controller.agent.modules.values():
+                m.ac.linear *= -1.0
+    runner.listeners.append(listen)
+    request(spine, spine.arm)
+    request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
+    run_ticks(spine, 3_000_000, until=lambda s: runner.session is None)
+    assert runner.session is None and session.writer.join(10.0) and not session.writer.errors
+    rows = [json.loads(line) for line in (session.directory / "trials.jsonl").read_text().splitlines()]
+    outcomes = "".join("S" if r["outcome"] == "stood" else "-" for r in rows)
+    events = [(r["trial"], r["guard"]["event"]) for r in rows if "guard" in r]
+    print(outcomes, events)
+    assert len(rows) == 12 and outcomes[:5] == "SSSSS" and events[0] == (4, "start rate")
+    [(k, _)] = [e for e in events if e[1] == "fallback"]
+    fallback = rows[k - 1]["guard"]
+    assert fallback["rate"] < 0.75 and fallback["best_rate"] == 1.0 and fallback["best_trial"] == 0
+    assert at_fallback and all(np.array_equal(at_fallback[0][n], source[n]) for n in source)
+    assert outcomes[k:].count("S") >= len(outcomes[k:]) - 1            # the restored weights stand again
+    assert [r.get("guard") for r in published[:12]] == [r.get("guard") for r in rows]
+    assert session.describe()["guard"]["fallbacks"] == 1
