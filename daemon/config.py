@@ -101,7 +101,7 @@ class LearningConfig:
     stop_after_successes: int = bounded(0, 100_000, default=5)  # Fig. 3.17: ended at the 5th stand-up; 0: never
     checkpoint_every: int = bounded(1, 10_000, default=1)       # trials between checkpoints
     keep_checkpoints: int = bounded(1, 1000, default=5)         # the newest N are kept
-    learn: bool = True                                          # false: the learner runs frozen (an evaluation session)
+    learn: bool = True                                          # false: the learner runs frozen, without noise (an evaluation)
     alpha_c: float = bounded(0.0, 1.0, default=0.05)            # critic learning rate per step (sec. 3.4)
     alpha_a: float = bounded(0.0, 1.0, default=0.05)            # actor learning rate per step (sec. 3.4)
     sigma1: float = bounded(0.0, 10.0, default=0.3)             # eq. 3.21, initial noise (sec. 3.4)

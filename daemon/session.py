@@ -398,6 +398,7 @@ class LearningSession:
         self._reset_t0 = 0.0
         self._reset_s = 0.0
         self.guard: SessionGuard | None = None
+        self._noise_before = None                # a frozen session's noise schedule before it
 
     # ------------------------------------------------------------------ control thread
     def begin(self, active: Controller, k: int, t: float) -> None:
@@ -414,11 +415,14 @@ class LearningSession:
         self.agent.abort_trial()     # one cut short by a controller switch learns nothing more (as in save)
         c = self.cfg
         ac = self.agent.params.actor_critic
+        # frozen, an evaluation: no noise at all, the final sub-goal's sigma0 included
+        noise = {"sigma1": c.sigma1, "sigma2": c.sigma2} if c.learn else {"sigma0": 0.0, "sigma1": 0.0, "sigma2": 0.0}
+        self._noise_before = None if c.learn else self.agent.params.noise      # given back at the end
         with_learning_params(
             self.agent,
             actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,
                                              linear_sigma_min=min(ac.linear_sigma_min, c.linear_spread)),
-            noise=dataclasses.replace(self.agent.params.noise, sigma1=c.sigma1, sigma2=c.sigma2, m1=c.m1, m2=c.m2))
+            noise=dataclasses.replace(self.agent.params.noise, m1=c.m1, m2=c.m2, **noise))
         for m in self.agent.modules.values():      # the linear term explores at most linear_spread
             np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
         self.agent.frozen = not c.learn
@@ -485,6 +489,8 @@ class LearningSession:
             self.end = {"outcome": outcome, "reason": reason}
         if self.guard is not None and (decision := self.guard.finish(self.agent)) is not None:
             self.end["guard"] = self._apply(decision)
+        if self._noise_before is not None:
+            with_learning_params(self.agent, noise=self._noise_before)
         self._checkpoint()       # the final one (same name as a periodic one of the same trial: replaced, equal)
         k = snap.readings.k if snap is not None else None
         summary = self._summary(k)

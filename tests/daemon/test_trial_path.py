@@ -19,6 +19,7 @@ from standup.daemon.session import LearningSession, prepare_session
 from standup.daemon.states import State
 from standup.daemon.trials import SessionRunner
 from standup.learning.trainer import run_trial
+from standup.learning.weights import read_weights
 from standup.sim_bus.learning_env import SimLearningEnv
 from tests.daemon.conftest import request, run_ticks
 
@@ -44,6 +45,8 @@ def test_frozen_weights_give_the_same_trials_offline_and_through_the_bus(hil, tm
     request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
     assert spine.sm.state is State.RESETTING               # the first trial starts after the reset
     agent = store.controller.agent
+    sigma0 = read_weights(default_path("demo-weights.npz"))[0]["params"]["noise"]["sigma0"]
+    assert sigma0 > 0.0 and agent.params.noise.sigma0 == 0.0      # frozen: no noise, the final sub-goal's neither
     offline_agent = copy.deepcopy(agent)          # the same frozen learner (as begun), for the offline path
     # Through the bus: each trial's start (the simulated robot as the daemon's first observation
     # of the trial saw it) and its observations every 10 ms.
@@ -51,6 +54,7 @@ def test_frozen_weights_give_the_same_trials_offline_and_through_the_bus(hil, tm
     bus_paths = record_observations(agent, on_start=lambda: starts.append(sim.robot.snapshot()))
     run_ticks(spine, 2_000_000, until=lambda s: runner.session is None)
     assert runner.session is None and session.writer.join(10.0)
+    assert agent.params.noise.sigma0 == sigma0                     # given back when the session ends
     rows = [json.loads(line) for line in (session.directory / "trials.jsonl").read_text().splitlines()]
     bus = [(r["outcome"], [tuple(p) for p in r["path"]]) for r in rows]
     assert len(bus) == TRIALS and len(starts) == TRIALS
