@@ -109,6 +109,16 @@ class SimProcess:
             return {"error": err[-500:]}
 
 
+def sensor_latency(latency: list[float]) -> dict:
+    """SYNC-to-last-sensor-frame median and p99 (us) of the ticks whose frames all came."""
+    lat = np.asarray(latency, dtype=float)
+    lat = lat[np.isfinite(lat)]
+    if not lat.size:
+        return {"sensor_latency_median_us": None, "sensor_latency_p99_us": None}
+    return {"sensor_latency_median_us": float(np.median(lat)) * 1e6,
+            "sensor_latency_p99_us": float(np.percentile(lat, 99)) * 1e6}
+
+
 def run_spine(bus: BusConfig, timing: str, seconds: float, local=None, services: bool = False) -> dict:
     """The daemon (`run_daemon`, as `standup daemon` runs it) for `seconds` after the robot
     answers; the timing stats of those seconds only. services: with the Zenoh remote (on a
@@ -135,6 +145,8 @@ def run_spine(bus: BusConfig, timing: str, seconds: float, local=None, services:
                 box["bus0"] = spine.iface.stats().as_dict()
                 box["t0"] = time.perf_counter()
                 box["cpu0"] = time.process_time()
+                lat = box["latency"] = []        # SYNC sent to the tick's last sensor frame, s (NaN: missing)
+                spine.on_tick.append(lambda snap: lat.append(snap.readings.latency))
             spine.submit(reset).result(timeout=30)
             box["load0"] = load()
             box["tel0"] = telemetry_cpu(attached)
@@ -181,6 +193,8 @@ def run_spine(bus: BusConfig, timing: str, seconds: float, local=None, services:
     out.update(exit_code=code, wall_s=wall, ticks_per_s=st.n / wall, realtime_x=st.n * spine.clock.dt / wall,
                state=spine.sm.state.value, fault=spine.sm.fault_reason,
                incomplete_ticks=bus1["incomplete_ticks"] - box["bus0"]["incomplete_ticks"],
+               incomplete_percent=100.0 * (bus1["incomplete_ticks"] - box["bus0"]["incomplete_ticks"]) / max(st.n, 1),
+               **sensor_latency(box["latency"]),
                load_before=box["load0"], load_after=load(), startup_s=box["t0"] and (time.monotonic() - t_wall - wall))
     if attached is not None:
         (th0, wr0), (th1, wr1) = box["tel0"], box["tel1"]
@@ -392,13 +406,16 @@ def us(x: float | None) -> str:
 
 def table(fig: dict) -> str:
     lines = ["| real time, 1 kHz, PD hold | sim | lateness median / p99 / p99.9 / max | overruns | "
-             "SYNC-to-command median / p99 | incomplete ticks | spin margin (range) | process CPU | load before / after |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "SYNC-to-command median / p99 | SYNC to last sensor frame median / p99 | incomplete ticks | "
+             "spin margin (range) | process CPU | load before / after |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in fig["realtime"].items():
         lines.append(f"| {r['ticks']:.0f} ticks ({r['wall_s']:.0f} s) | {name} | "
                      f"{r['lateness_median_us']:.1f} / {r['lateness_p99_us']:.0f} / {r['lateness_p999_us']:.0f} / "
                      f"{r['lateness_max_us'] / 1e3:.1f} ms | {r['overruns']:.0f} | "
-                     f"{us(r['cycle_median_us'])} / {us(r['cycle_p99_us'])} us | {r['incomplete_ticks']} | "
+                     f"{us(r['cycle_median_us'])} / {us(r['cycle_p99_us'])} us | "
+                     f"{us(r.get('sensor_latency_median_us'))} / {us(r.get('sensor_latency_p99_us'))} us | "
+                     f"{r['incomplete_ticks']} ({r.get('incomplete_percent', float('nan')):.2f} %) | "
                      f"{r['spin_us']:.0f} us ({r['spin_range_us'][0]:.0f}-{r['spin_range_us'][1]:.0f}) | "
                      f"{r['cpu_percent']:.0f} % | {r['load_before'][0]} / {r['load_after'][0]} |")
     lines.append(f"\ntargets: lateness median < {TARGETS['lateness_median_us']:.0f} us, p99 < "
