@@ -423,8 +423,9 @@ class LearningSession:
             actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,
                                              linear_sigma_min=min(ac.linear_sigma_min, c.linear_spread)),
             noise=dataclasses.replace(self.agent.params.noise, m1=c.m1, m2=c.m2, **noise))
-        for m in self.agent.modules.values():      # the linear term explores at most linear_spread
-            np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
+        if c.learn:                                # the linear term explores at most linear_spread
+            for m in self.agent.modules.values():
+                np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
         self.agent.frozen = not c.learn
         if self.p.resumed_from is None:
             # m1, m2 of eq. 3.21 count this session's trials (sec. 3.4), as standup train --init does.
