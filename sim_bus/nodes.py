@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import gc
 import math
 import signal
 import threading
@@ -476,6 +477,11 @@ def run_sim(config: SimConfig, bus_config: BusConfig,
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
+        # In a process of its own (`standup sim`), as the daemon does: the start-up's objects
+        # leave the collector's view, so its full collections do not pause the robot's answers
+        # (a real robot's nodes have no collector).
+        gc.collect()
+        gc.freeze()
     rig = None
     try:
         if config.rig is not None:
