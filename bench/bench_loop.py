@@ -190,10 +190,10 @@ def run_spine(bus: BusConfig, timing: str, seconds: float, local=None, services:
     out.update(cpu_percent=100.0 * cpu / wall,
                spin_range_us=[margin.low * 1e6, margin.high * 1e6] if margin else [0.0, 0.0])
     bus1 = spine.iface.stats().as_dict()
+    incomplete = bus1["incomplete_ticks"] - box["bus0"]["incomplete_ticks"]
     out.update(exit_code=code, wall_s=wall, ticks_per_s=st.n / wall, realtime_x=st.n * spine.clock.dt / wall,
                state=spine.sm.state.value, fault=spine.sm.fault_reason,
-               incomplete_ticks=bus1["incomplete_ticks"] - box["bus0"]["incomplete_ticks"],
-               incomplete_percent=100.0 * (bus1["incomplete_ticks"] - box["bus0"]["incomplete_ticks"]) / max(st.n, 1),
+               incomplete_ticks=incomplete, incomplete_percent=100.0 * incomplete / max(st.n, 1),
                **sensor_latency(box["latency"]),
                load_before=box["load0"], load_after=load(), startup_s=box["t0"] and (time.monotonic() - t_wall - wall))
     if attached is not None:

@@ -56,12 +56,16 @@ class SessionGuard:
         self.best_trial = 0                     # the session trial count the best weights had
         self.best: tuple[dict, dict[str, np.ndarray]] | None = None
         self.fallbacks = 0
-        self.noise_scale = 1.0
 
     def start(self, agent: HierarchicalAgent) -> None:
         """The session begins: the weights it starts from are the first best."""
         self.best = agent_state(agent)
         self.best_trial = agent.trials
+
+    @property
+    def noise_scale(self) -> float:
+        """The noise's factor now, against the session's schedule."""
+        return self.shrink ** self.fallbacks
 
     @property
     def rate(self) -> float | None:
@@ -86,7 +90,7 @@ class SessionGuard:
     def finish(self, agent: HierarchicalAgent) -> Decision | None:
         """The session ends (between trials): the best weights, if the last window fell below."""
         rate = self.rate
-        if self.best_rate is None or rate is None or rate >= self.best_rate or self.best_trial == agent.trials:
+        if self.best_rate is None or rate is None or rate >= self.best_rate:
             return None
         return self._fall_back(agent, rate, "end on best")
 
@@ -98,7 +102,6 @@ class SessionGuard:
         info = {"event": event, "rate": rate, "best_rate": self.best_rate, "best_trial": self.best_trial}
         if event == "fallback":
             self.fallbacks += 1
-            self.noise_scale *= self.shrink
             noise = new.params.noise
             with_learning_params(new, noise=dataclasses.replace(
                 noise, sigma1=noise.sigma1 * self.shrink, sigma2=noise.sigma2 * self.shrink))

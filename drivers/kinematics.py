@@ -37,6 +37,7 @@ class Kinematics:
         self._fid = {n: self.model.getFrameId(n) for n in POINTS}
         self._points = [self._fid[n] for n in POINTS]
         self.contact_height = contact_height
+        self._above: list[float] | None = None
         self.total_length = self._length()
 
     def theta_m(self, pitch: float, hip: float, knee: float) -> float:
@@ -50,6 +51,7 @@ class Kinematics:
         q = np.array([0.0, 0.0, pitch, knee, hip])
         com = pin.centerOfMass(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
+        self._above = None                       # the contact points' heights, read when asked
         oMf = self.data.oMf
         toe, heel = oMf[self._fid["toe"]].translation, oMf[self._fid["heel"]].translation
         fx, fz = 0.5 * (toe[0] + heel[0]), 0.5 * (toe[2] + heel[2])
@@ -59,19 +61,24 @@ class Kinematics:
     def contacts(self) -> tuple[bool, bool, bool, bool]:
         """(foot, knee, hip, head) touching a flat floor, for the posture `task_state` placed
         last (its frame placements): no kinematics pass of its own."""
-        oMf = self.data.oMf
-        z = [float(oMf[f].translation[2]) for f in self._points]
-        low = min(z) + self.contact_height
-        toe, heel, knee, hip, head = (v <= low for v in z)
+        toe, heel, knee, hip, head = (v <= self.contact_height for v in self._above_lowest())
         return toe or heel, knee, hip, head
 
     def clear(self, height: float) -> tuple[bool, bool]:
         """(hip, head) more than `height` (m) above the lowest contact point, for the posture
         `task_state` placed last: off the ground beyond what a sensor's error could make them."""
-        oMf = self.data.oMf
-        z = [float(oMf[f].translation[2]) for f in self._points]
-        low = min(z) + height
-        return z[3] > low, z[4] > low
+        above = self._above_lowest()
+        return above[3] > height, above[4] > height
+
+    def _above_lowest(self) -> list[float]:
+        """The POINTS' heights above the lowest of them (m), in the posture task_state placed
+        last; read once per posture however many of contacts and clear ask."""
+        if self._above is None:
+            oMf = self.data.oMf
+            z = [float(oMf[f].translation[2]) for f in self._points]
+            low = min(z)
+            self._above = [v - low for v in z]
+        return self._above
 
     def heights(self, pitch: float, hip: float, knee: float) -> tuple[float, float]:
         """(head, hip) heights in m above the foot centre."""

@@ -89,8 +89,8 @@ class TrialStepper:
         if self.outcome is not None:
             return None
         self._since += 1
-        task = self.kin.task_state(est.pitch, est.hip, est.knee)
         kin = self.kin
+        task = kin.task_state(est.pitch, est.hip, est.knee)
         self.outcome = self.judge.update(t - self._t0, task[0], *kin.contacts(),
                                          clear=kin.clear(self.judge.rules.lift_height))
         if self.outcome is None and self._since < self.period:
