@@ -87,6 +87,8 @@ class SimProcess:
         text = (text.replace('interface = "virtual"', 'interface = "udp_multicast"')
                 .replace('channel = "standup"', f'channel = "{self.group}"')
                 .replace("port = 43113", f"port = {self.port}"))
+        if SIM_FIFO is not None:
+            text = text.replace("sched_fifo_priority = 10", f"sched_fifo_priority = {SIM_FIFO}")
         (self.dir / "sim.toml").write_text(text)
         self.proc = subprocess.Popen([*STANDUP, "sim", "--config", str(self.dir / "sim.toml"), "--json"],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -453,6 +455,7 @@ def table(fig: dict) -> str:
 
 SPIN: tuple[float, float] | None = None     # --spin-us / --spin-max-us: [loop] spin_us, spin_max_us
 REALTIME_SETTINGS: dict = {}                # --sched-fifo / --cpu: [realtime] for this run
+SIM_FIFO: int | None = None                 # --sim-fifo: sim.toml [realtime] sched_fifo_priority
 TELEMETRY_EVERY: int | None = None          # --telemetry-every: [telemetry] every, services run
 
 
@@ -477,8 +480,10 @@ def main() -> None:
     ap.add_argument("--sched-fifo", type=int, help="[realtime] sched_fifo_priority for the loop (needs privileges)")
     ap.add_argument("--cpu", type=int, help="[realtime] cpu_affinity: run the loop on this CPU")
     ap.add_argument("--telemetry-every", type=int, help="[telemetry] every for the services run (1: all 1 kHz ticks)")
+    ap.add_argument("--sim-fifo", type=int, help="`standup sim`'s [realtime] sched_fifo_priority (default sim.toml's; 0: off)")
     args = ap.parse_args()
-    global SPIN, TELEMETRY_EVERY
+    global SPIN, TELEMETRY_EVERY, SIM_FIFO
+    SIM_FIFO = args.sim_fifo
     TELEMETRY_EVERY = args.telemetry_every
     if args.sched_fifo is not None:
         REALTIME_SETTINGS["sched_fifo_priority"] = args.sched_fifo

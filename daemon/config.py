@@ -8,6 +8,7 @@ from pathlib import Path
 
 from standup.config import default_path
 from standup.config.loader import bounded, choice, load_toml
+from standup.daemon.realtime import RealtimeConfig
 from standup.daemon.safety import SafetyConfig
 from standup.drivers.bus import BusConfig
 
@@ -32,15 +33,6 @@ class LoopConfig:
         if self.spin_max_us * 1e-6 > self.dt:
             raise ValueError(f"spin_max_us ({self.spin_max_us}) must not exceed the period dt ({self.dt} s): "
                              "set spin_max_us (and spin_us) for this period")
-
-
-@dataclass(frozen=True)
-class RealtimeConfig:
-    gc_freeze: bool = True
-    sched_fifo_priority: int = bounded(0, 99, default=0)
-    cpu_affinity: list[int] = field(default_factory=list)
-    mlockall: bool = False
-    timer_slack_ns: int = bounded(0, 50_000_000, default=1)
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,13 @@ import dataclasses
 import gc
 import logging
 import math
-import os
 import signal
 import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 from standup.config.loader import ConfigError
+from standup.daemon import realtime
 from standup.daemon.config import DaemonConfig, load_daemon_config
 from standup.daemon.loop import Spine, initial_controller
 from standup.daemon.safety import Safety
@@ -53,53 +53,8 @@ def _replace(obj, **changes):
 
 
 def apply_realtime(cfg: DaemonConfig) -> list[str]:
-    """Scheduling, affinity, timer slack and memory locking as configured, for the calling
-    thread (threads it starts later inherit scheduling and slack); what could not be done is
-    returned (and logged), not fatal: a laptop has no RT privileges."""
-    notes = []
-    rt = cfg.realtime
-    if rt.cpu_affinity:
-        try:
-            os.sched_setaffinity(0, rt.cpu_affinity)
-        except OSError as e:
-            notes.append(f"cpu_affinity {rt.cpu_affinity}: {e.strerror}")
-    if rt.sched_fifo_priority:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt.sched_fifo_priority))
-        except (OSError, AttributeError) as e:
-            notes.append(f"SCHED_FIFO {rt.sched_fifo_priority}: {getattr(e, 'strerror', e)}")
-    if rt.timer_slack_ns:
-        # Linux may wake a sleep up to the thread's timer slack (50 us by default) late on
-        # purpose, to batch timers; the clock sleeps every tick.
-        err = _libc_call("prctl", 29, rt.timer_slack_ns, 0, 0, 0)      # PR_SET_TIMERSLACK
-        if err:
-            notes.append(f"timer_slack_ns {rt.timer_slack_ns}: {err}")
-    if rt.mlockall:
-        err = _libc_call("mlockall", 3)                                  # MCL_CURRENT | MCL_FUTURE
-        if err:
-            notes.append(f"mlockall: {err}")
-    for n in notes:
-        log.warning("real-time setting not applied: %s", n)
-    return notes
-
-
-def _libc_call(name: str, *args: int) -> str | None:
-    """Call a libc function with integer arguments; None on success, else why not."""
-    import ctypes
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        if getattr(libc, name)(*(ctypes.c_ulong(a) for a in args)) != 0:
-            return os.strerror(ctypes.get_errno())
-    except (OSError, AttributeError) as e:
-        return str(e)
-    return None
-
-
-def _is_fifo() -> bool:
-    try:
-        return os.sched_getscheduler(0) == os.SCHED_FIFO
-    except (OSError, AttributeError):
-        return False
+    """daemon.toml's [realtime] for the calling thread (daemon.realtime.apply)."""
+    return realtime.apply(cfg.realtime)
 
 
 def run_daemon(prep: Prepared, stop: threading.Event | None = None, spine_ready=None,
@@ -135,7 +90,7 @@ def run_daemon(prep: Prepared, stop: threading.Event | None = None, spine_ready=
             previous[sig] = signal.signal(sig, on_stop)
         previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_hup)
     apply_realtime(cfg)
-    if not spine.clock.lockstep and _is_fifo():
+    if not spine.clock.lockstep and realtime.is_fifo():
         # Under SCHED_FIFO a loop spinning most of the period meets the kernel's RT throttling
         # (95 % of each second by default), which stalls it for the rest: at most half spins.
         high = spine.clock.margin.high

@@ -82,13 +82,16 @@ class NodesConfig:
 class SimConfig:
     """What `run_sim` needs: the robot (None: the bundled config/robot.toml), the nodes, the
     test-rig channel (None: no Zenoh channel), and the physics engine ("builtin" or "mujoco",
-    with MuJoCo's own settings: `sim_bus.mujoco_physics.MujocoConfig`, None: its defaults)."""
+    with MuJoCo's own settings: `sim_bus.mujoco_physics.MujocoConfig`, None: its defaults), and
+    sim.toml's [realtime] (daemon.realtime.RealtimeConfig; `standup sim` applies it in its own
+    process; its gc_freeze is honoured here, None: freeze)."""
 
     robot: RobotConfig | None = None
     nodes: NodesConfig = NodesConfig()
     rig: Any = None        # standup.sim_bus.rig.RigConfig
     physics: str = "builtin"
     mujoco: Any = None
+    realtime: Any = None
 
     def make_robot(self) -> SimRobot:
         """The simulated robot this config describes, on its engine, seeded by the nodes' seed."""
@@ -492,6 +495,7 @@ def run_sim(config: SimConfig, bus_config: BusConfig,
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    if threading.current_thread() is threading.main_thread() and getattr(config.realtime, "gc_freeze", True):
         # In a process of its own (`standup sim`), as the daemon does: the start-up's objects
         # leave the collector's view, so its full collections do not pause the robot's answers
         # (a real robot's nodes have no collector).

@@ -507,3 +507,36 @@ def test_in_lockstep_a_stalled_robot_process_is_waited_for_not_tripped(tmp_path,
         lst.wait_for(lambda l: len(l.commands) > n + 300, 30.0, "ticks after the stall")
     assert lst.driving() and d.poll() is None and sim.poll() is None
     assert "FAULT" not in children.stderr(d), children.stderr(d)[-2000:]
+
+
+def _fifo_permitted() -> bool:
+    """Whether this host lets a process take SCHED_FIFO (a child tries, this process stays as it is)."""
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
+@pytest.mark.parametrize("priority", [None, 0, 7])
+def test_standup_sim_answers_under_sched_fifo_as_its_config_says(tmp_path, children, priority):
+    """sim.toml's [realtime] sched_fifo_priority (10 when the file says nothing, 0 off): the
+    simulated nodes run under SCHED_FIFO at it where the host permits, and say so otherwise."""
+    s = make_setup(tmp_path)
+    text = s.sim_toml.read_text()
+    start = text.index("[realtime]")
+    end = text.find("\n[", start + 1)
+    text = text[:start] + (text[end + 1:] if end >= 0 else "")      # no [realtime] table: the default
+    if priority is not None:
+        text += f"\n[realtime]\nsched_fifo_priority = {priority}\n"
+    s.sim_toml.write_text(text)
+    sim = children.sim(s)
+    end = time.monotonic() + 30.0
+    while "serving" not in (tmp_path / "sim.out").read_text():
+        assert sim.poll() is None and time.monotonic() < end, children.stderr(sim)
+        time.sleep(0.05)
+    want = 10 if priority is None else priority
+    policy, param = os.sched_getscheduler(sim.pid), os.sched_getparam(sim.pid).sched_priority
+    if want == 0:
+        assert (policy, param) == (os.SCHED_OTHER, 0)
+    elif _fifo_permitted():
+        assert (policy, param) == (os.SCHED_FIFO, want)
+    else:
+        assert policy == os.SCHED_OTHER and f"SCHED_FIFO {want}" in children.stderr(sim)
