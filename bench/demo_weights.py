@@ -1,13 +1,15 @@
 """The demo's bundled weights: chosen among the weights `standup train` made in a reproduction,
 by how often they stand the robot up with learning off.
 
-    .venv/bin/python bench/demo_weights.py [--experiment route|E2b] [--eval 20] [--fine-tune 300] [--install]
+    .venv/bin/python bench/demo_weights.py [--experiment route|E2b] [--eval 20] [--fine-tune 300]
+        [--also WEIGHTS ...] [--install]
 
 1. Candidates: the final and the best weights of every run: "route" (the default; the
    three-link robot) those of `standup train --config config/train-route.toml --out
    bench/runs/route [--seeds N]` in bench/runs/route/seed_S/{final,best}.npz; E2b (the one-joint
    robot) those of the E2b reproduction's runs that reached 10 stand-ups,
-   bench/weights/E2b/seed_S/{checkpoint,best}.npz.
+   bench/weights/E2b/seed_S/{checkpoint,best}.npz; and any `--also` files (the route runs'
+   weights tuned over drawn robots by bench/tune_final.py).
 2. Each is run frozen (no learning) on the offline simulated robot for `--eval` trials, each
    from a start like the daemon's reset, without exploration noise and with sigma = 0.05 (sec.
    3.4's sigma2, the demo's noise); for the three-link robot also `--drawn` trials on robots
@@ -96,6 +98,8 @@ def main() -> int:
     ap.add_argument("--eval", type=int, default=20, help="trials per candidate on the nominal robot, each noise")
     ap.add_argument("--drawn", type=int, default=100, help="trials per candidate on drawn robots (route)")
     ap.add_argument("--fine-tune", type=int, default=0)
+    ap.add_argument("--also", type=Path, nargs="*", default=[],
+                    help="more candidate weight files (e.g. bench/tune_final.py's DIR/final.npz)")
     ap.add_argument("--install", action="store_true")
     a = ap.parse_args()
     if a.fine_tune and a.experiment != "E2b":
@@ -111,6 +115,7 @@ def main() -> int:
             ap.error(f"no runs in {runs}: make them with standup train --config config/train-route.toml --out {runs}")
     candidates = {f"{a.experiment} seed {s} {kind}": runs / f"seed_{s}" / f"{f}.npz"
                   for s in seeds for kind, f in files.items()}
+    candidates |= {str(path): path for path in a.also}
     randomize = None
     if a.experiment == "route":
         randomize = traincmd.load_train_config(default_path("train-route.toml"))[0].randomize
@@ -119,7 +124,9 @@ def main() -> int:
         stood = [evaluate(path, a.eval, sigma)["stood"] for sigma in (0.0, 0.05)]
         if randomize is not None:
             stood.append(evaluate(path, a.drawn, 0.0, seed=202, randomization=randomize)["stood"])
-        evals[name] = {"path": str(path.relative_to(HERE.parent)), "stood": stood}
+        full = path.resolve()
+        shown = full.relative_to(HERE.parent.resolve()) if full.is_relative_to(HERE.parent.resolve()) else full
+        evals[name] = {"path": str(shown), "stood": stood}
         print(f"{name}: {stood[0]}/{a.eval} without noise, {stood[1]}/{a.eval} with sigma 0.05"
               + (f", {stood[2]}/{a.drawn} on drawn robots" if randomize is not None else ""), flush=True)
     chosen = max(evals, key=lambda n: score(evals[n]["stood"], a.eval))

@@ -64,6 +64,12 @@ class SensorModel:
         self._pitch_f = pitch
         self._rate_f = pitch_rate
 
+    def reseed(self, rng: np.random.Generator) -> None:
+        """Draw the noise from `rng` from now on (the block drawn before is dropped): trials
+        that are to be compared on the same robot see the same noise too."""
+        self.rng = rng
+        self._noise, self._i = [], 0
+
     def _normal_pair(self) -> tuple[float, float]:
         i = self._i
         if i + 2 > len(self._noise):
