@@ -1,7 +1,7 @@
 """E5 (sec. 3.4): learning on a perturbed robot from simulation weights, against learning there
 from scratch, through the whole CAN path.
 
-    .venv/bin/python bench/e5.py [--source route] [--robots sim_real,other] [--trials 200]
+    .venv/bin/python bench/e5.py [--source tuned] [--robots sim_real,other] [--trials 200]
                                  [--successes 5] [--workers 2] [--summary-only]
 
 Each run is a `standup demo` process (the daemon and the simulated robot on a private bus, in
@@ -27,15 +27,20 @@ Per robot:
   as the reference, on the project's physics (config/sim.toml) and on MuJoCo's
   (config/sim-mujoco.toml).
 
-Sources: "route" (the default), the two-joint weights of `standup train --config
-config/train-route.toml --out bench/runs/route --seeds 7` (bench/runs/route/seed_S/final.npz,
-every seed there; the bundled weights are one of them, config/DEMO.md); "E2b", the one-joint
-weights of the E2b reproduction's successful seeds (bench/weights/E2b/seed_S/checkpoint.npz).
+Sources: "tuned" (the default), the two-joint weights of `standup train --config
+config/train-route.toml --out bench/runs/route --seeds 7`, each seed's final weights tuned over
+drawn robots by `bench/tune_final.py --from bench/runs/route/seed_S/final.npz --out
+bench/runs/tune/seed_S` (bench/runs/tune/seed_S/final.npz; the bundled weights are seed 0's,
+config/DEMO.md); "route", those runs' final weights untuned (bench/runs/route/seed_S/final.npz);
+"E2b", the one-joint weights of the E2b reproduction's successful seeds
+(bench/weights/E2b/seed_S/checkpoint.npz). The two-joint sources' from-scratch runs are the
+same runs (bench/runs/E5/scratch/).
 Thesis: 6 of 7 runs stood within 200 trials, 164 trials on average to the 5th success.
 
 Runs in bench/runs/E5/<source>/<robot>/<kind>/seed_S/ (session directory, .rrd, demo.json); a
-run whose demo.json says it ran to its end is done, an interrupted one resumes from its last
-checkpoint. The summary goes to bench/results/E5.json (route) or E5_E2b.json, with a plot.
+run whose demo.json says it ran to its end (its trials, its stand-ups, or stopped by the safety
+layer) is done, an interrupted one resumes from its last checkpoint. The summary goes to
+bench/results/E5.json (tuned), E5_route.json or E5_E2b.json, with a plot.
 """
 
 from __future__ import annotations
@@ -65,15 +70,18 @@ FROZEN_TRIALS = 20
 ROBOTS = {"sim_real": "sim-real.toml", "other": "sim-other.toml"}
 REFERENCES = {"mujoco": "sim-mujoco.toml", "nominal": "sim.toml"}
 #: source -> (the experiment whose agent the scratch runs start untrained, results file)
-SOURCES = {"route": ("E7r", "E5.json"), "E2b": ("E2b", "E5_E2b.json")}
-FINISHED = ("trials done", "successes reached")
+SOURCES = {"tuned": ("E7r", "E5.json"), "route": ("E7r", "E5_route.json"), "E2b": ("E2b", "E5_E2b.json")}
+#: how a session may end: an "aborted" one was stopped by the safety layer (a limit, a stale
+#: sensor), which on a real robot ends it too
+FINISHED = ("trials done", "successes reached", "aborted")
 
 
 def source_weights(source: str) -> dict[int, Path]:
     """{seed: weights file} of the source runs."""
-    if source == "route":
+    if source in ("route", "tuned"):
+        runs = HERE / "runs" / ("route" if source == "route" else "tune")
         return {int(d.name.split("_")[1]): d / "final.npz"
-                for d in sorted((HERE / "runs" / "route").glob("seed_*")) if (d / "final.npz").exists()}
+                for d in sorted(runs.glob("seed_*")) if (d / "final.npz").exists()}
     res = json.loads((HERE / "results" / f"{source}.json").read_text())
     return {r["seed"]: HERE / "weights" / source / f"seed_{r['seed']}" / "checkpoint.npz"
             for r in res["runs"] if r["trial_of_10th_success"] is not None}
@@ -200,7 +208,7 @@ def plot(curves: dict[str, dict[str, list[tuple[int, Path]]]], path: Path, max_t
 
 def main() -> int:
     ap = argparse.ArgumentParser(description="E5: transfer to perturbed robots (sec. 3.4)")
-    ap.add_argument("--source", default="route", choices=sorted(SOURCES), help="the weights that transfer")
+    ap.add_argument("--source", default="tuned", choices=sorted(SOURCES), help="the weights that transfer")
     ap.add_argument("--robots", default=",".join(ROBOTS), help=f"comma-separated, of {', '.join(ROBOTS)}")
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--successes", type=int, default=5)
@@ -219,8 +227,11 @@ def main() -> int:
     seeds = sorted(sources)
     n_scratch = len(seeds) if a.scratch_runs is None else a.scratch_runs
     base = HERE / "runs" / "E5" / a.source
-    scratch = {i: scratch_weights(a.source, i, base / "scratch_weights" / f"seed_{i}.npz") for i in range(n_scratch)}
-    runs = {r: {kind: [(s, base / r / kind / f"seed_{s}") for s in (range(n_scratch) if kind == "scratch" else seeds)]
+    # the two-joint sources share one agent, so their from-scratch runs are the same runs
+    scratch_base = HERE / "runs" / "E5" / ("scratch" if a.source in ("route", "tuned") else f"{a.source}_scratch")
+    scratch = {i: scratch_weights(a.source, i, scratch_base / "weights" / f"seed_{i}.npz") for i in range(n_scratch)}
+    runs = {r: {kind: [(s, (scratch_base / r if kind == "scratch" else base / r / kind) / f"seed_{s}")
+                       for s in (range(n_scratch) if kind == "scratch" else seeds)]
                 for kind in ("transfer", "scratch", "frozen_before", "frozen_after")} for r in robots}
     # the references: each source on the nominal robot, on our physics and on MuJoCo's
     refs = {name: [(s, base / name / "frozen_before" / f"seed_{s}") for s in seeds] for name in REFERENCES}
@@ -233,7 +244,7 @@ def main() -> int:
 
     def job(weights: Path, d: Path, trials: int, successes: int, sim: str, frozen: bool) -> str:
         demo = run_one(weights, d, trials, successes, sim, frozen)
-        return f"{d.relative_to(base)}: {demo['stand_ups']} stand-ups in {demo['trials']} trials"
+        return f"{d.relative_to(HERE / 'runs' / 'E5')}: {demo['stand_ups']} stand-ups in {demo['trials']} trials"
 
     t0 = time.perf_counter()
     if not a.summary_only:

@@ -45,9 +45,9 @@ class TuneParams:
     output is in units of u_max: a gain of 1 on a joint angle adds u_max N m/rad)."""
 
     generations: int = 12
-    population: int = 24
-    elite: int = 6
-    robots: int = 12              # drawn robots per generation, the same for every candidate
+    population: int = 16
+    elite: int = 4
+    robots: int = 10              # drawn robots per generation, the same for every candidate
     sigma: float = 0.15           # initial spread of the gains
     sigma_constant: float = 0.02  # of the constant c: 0.02 u_max is 0.5 N m on each joint, all the time
     sigma_min: float = 0.02

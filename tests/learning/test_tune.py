@@ -10,6 +10,7 @@ import pytest
 
 from standup.config import default_path
 from standup.daemon import traincmd
+from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.tune import TuneParams, score_trials, tune, widen
 from standup.learning.weights import load_weights, read_weights
 from standup.sim_bus.learning_env import SimLearningEnv
@@ -28,9 +29,14 @@ def drawn_env(seed: int = 0) -> SimLearningEnv:
 
 
 def test_widening_keeps_every_module_s_output():
-    agent = bundled()
+    # the route learner as train-route.toml makes it (the pitch features), its modules' linear
+    # terms set to arbitrary gains
+    cfg, _ = traincmd.load_train_config(default_path("train-route.toml"))
+    agent = HierarchicalAgent(cfg.agent, np.random.default_rng(0))
     assert agent.params.actor_critic.linear_inputs == "pitch"
     rng = np.random.default_rng(3)
+    for cell in (0, agent.final_cell):
+        agent.module(cell).ac.linear[:] = rng.normal(0.0, 0.3, (2, 3))
     xs = rng.normal(0.0, 1.0, (50, 6))
     before = {c: np.array([m.ac.output(x) for x in xs]) for c, m in agent.modules.items()}
     widen(agent)
