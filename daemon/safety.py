@@ -104,9 +104,8 @@ class Safety:
             if host_late:
                 self.host_late_ticks += 1
                 self._late_recent += 1
-            for name, valid in (("hip encoder", r.hip.valid), ("knee encoder", r.knee.valid),
-                                ("inclinometer", r.pitch.valid)):
-                if valid:
+            for name, reading in (("hip encoder", r.hip), ("knee encoder", r.knee), ("inclinometer", r.pitch)):
+                if reading.valid:
                     m[name] = m_all[name] = 0
                     continue
                 m_all[name] += 1
@@ -115,7 +114,10 @@ class Safety:
                 if m[name] >= n or m_all[name] >= 10 * n:
                     late = (f"; the host, not the robot, was late on {self._late_recent} more of them "
                             f"(not counted)" if self._late_recent else "")
-                    return f"{name} stale: no valid frame for {m[name]} ticks (limit {n}){late}"
+                    # frames that came but were refused say more than "stale": an implausible
+                    # one is a joint faster than the configured limit (or a spoofed frame)
+                    why = f"; its last frame was refused ({reading.refused})" if reading.refused else ""
+                    return f"{name} stale: no valid frame for {m[name]} ticks (limit {n}){why}{late}"
         if r.conflict is not None:
             return f"bus conflict: {r.conflict}"
         hard = self.hard

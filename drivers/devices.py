@@ -87,6 +87,8 @@ class JointReading:
     error: bool        # the encoder's own error bit on the last accepted frame
     warning: bool
     unchanged: int     # consecutive accepted frames with the same counts, this one included
+    refused: str | None = None   # not valid: why the last frame since the last accepted one was
+                                 # dropped (a FrameFault value), None if none came
 
 
 @dataclass(slots=True)
@@ -100,6 +102,7 @@ class PitchReading:
     error: bool
     rate_saturated: bool
     unchanged: int
+    refused: str | None = None   # as JointReading's
 
 
 @dataclass(slots=True)
@@ -157,6 +160,7 @@ class _Device:
         self._unchanged = 0         # run of accepted frames with an identical value
         self._odd: tuple[int, object, int] | None = None   # (tick, value, rolling counter) of an
                                                          # unconfirmed jump
+        self.refused: str | None = None  # why the last frame since the last accepted one was dropped
 
     def receive(self, data: bytes | bytearray, sync_counter: int, k: int) -> bool:
         """Check one frame of this device received during tick `k` (SYNC `sync_counter`);
@@ -168,6 +172,7 @@ class _Device:
         except BadFrame as e:
             self._counter.refused(e)
             st.count(e.fault)
+            self.refused = e.fault.value
             return False
         raw = bytes(data)
         age = (sync_counter - getattr(frame, "sync_counter", sync_counter)) % SYNC_MODULO
@@ -195,8 +200,10 @@ class _Device:
                 st.lost += self._counter.lost - lost
         if fault is not None:
             st.count(fault)
+            self.refused = fault.value
             return False
         st.accepted += 1
+        self.refused = None
         self._accept(frame)
         self.last_k = k
         self.fresh_k = k
@@ -319,7 +326,7 @@ class Encoder(_Device):
         valid = self.fresh_k == k
         age = k - self.last_k if self.last_k >= 0 else k + 1
         return JointReading(self.angle, self.counts, valid, 0 if valid else age, self.error,
-                            self.warning, self._unchanged)
+                            self.warning, self._unchanged, None if valid else self.refused)
 
 
 class Inclinometer(_Device):
@@ -367,7 +374,7 @@ class Inclinometer(_Device):
         valid = self.fresh_k == k
         age = k - self.last_k if self.last_k >= 0 else k + 1
         return PitchReading(self.pitch, self.pitch_rate, valid, 0 if valid else age, self.error,
-                            self.rate_saturated, self._unchanged)
+                            self.rate_saturated, self._unchanged, None if valid else self.refused)
 
 
 class MotorDriver(_Device):

@@ -152,3 +152,21 @@ def test_a_tick_the_host_was_late_for_does_not_count_towards_staleness(hil):
         safety.check_sensors(missing, host_late=True)
     safety.check_sensors(_readings(spine))
     assert safety._late_recent == 0 and all(v == 0 for v in safety._missing_all.values())
+
+
+def test_a_joint_faster_than_the_configured_limit_trips_naming_the_refusals(hil):
+    """The knee made to move at 3000 deg/s (past daemon.toml's max_joint_speed_deg_s, 2300):
+    every frame is refused as implausible, none is believed, and the trip says so rather than
+    calling a sensor that answered every tick merely stale."""
+    spine, sim = hil()
+    _armed_holding(spine)
+    for _ in range(50):
+        t = sim.robot.truth()
+        sim.robot.set_state([t.x, t.z, t.pitch, t.hip, t.knee + D(3.0)])
+        snap = spine.tick()
+        if snap.state is State.FAULT:
+            break
+    reason = spine.sm.fault_reason
+    assert spine.sm.state is State.FAULT
+    assert reason.startswith("knee encoder stale") and "refused (implausible)" in reason, reason
+    assert spine.iface.stats().knee_encoder.implausible >= 5
