@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -59,6 +58,7 @@ import numpy as np
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
+from demo_runs import ROBOTS as SIM, demo_command, run_demo  # noqa: E402
 from reproduce import config_for  # noqa: E402
 
 from standup.config import default_path  # noqa: E402
@@ -67,8 +67,8 @@ from standup.learning.weights import read_weights, robot_fingerprint, save_weigh
 
 THESIS = {"runs_standing_within_200": 6, "of_runs": 7, "mean_trials_to_5th_success": 164}
 FROZEN_TRIALS = 20
-ROBOTS = {"sim_real": "sim-real.toml", "other": "sim-other.toml"}
-REFERENCES = {"mujoco": "sim-mujoco.toml", "nominal": "sim.toml"}
+ROBOTS = {r: SIM[r] for r in ("sim_real", "other")}
+REFERENCES = {r: SIM[r] for r in ("mujoco", "nominal")}
 #: source -> (the experiment whose agent the scratch runs start untrained, results file)
 SOURCES = {"tuned": ("E7r", "E5.json"), "route": ("E7r", "E5_route.json"), "E2b": ("E2b", "E5_E2b.json")}
 #: how a session may end: an "aborted" one was stopped by the safety layer (a limit, a stale
@@ -111,17 +111,11 @@ def run_one(weights: Path, out: Path, trials: int, successes: int, sim: str, fro
     if demo is not None:
         return demo
     resume = (out / "sessions").is_dir() and any((out / "sessions").glob("*/checkpoint-*.npz"))
-    cmd = [sys.executable, "-m", "standup.daemon.cli", "demo", "--sim-config", str(default_path(sim)),
-           "--weights", str(weights), "--trials", str(trials), "--successes", str(successes),
-           "--timing", "lockstep", "--out", str(out)]
-    cmd += ["--frozen", "--schedule", "none"] if frozen else ["--schedule", "thesis"]
-    cmd += ["--resume"] if resume else []
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "demo.log").open("a") as log:
-        p = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)
+    code, _ = run_demo(demo_command(weights, sim, out, trials, successes, frozen=frozen, resume=resume), out,
+                       out / "demo.log")
     demo = finished(out)
-    if p.returncode != 0 or demo is None:
-        raise SystemExit(f"E5 run {out} did not finish (exit {p.returncode}); see {out / 'demo.log'}")
+    if code != 0 or demo is None:
+        raise SystemExit(f"E5 run {out} did not finish (exit {code}); see {out / 'demo.log'}")
     return demo
 
 

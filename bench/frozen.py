@@ -24,29 +24,31 @@ import datetime as dt
 import hashlib
 import json
 import shutil
-import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from standup.config import default_path
-from standup.learning.weights import read_weights
-
 HERE = Path(__file__).parent
-ROBOTS = {"nominal": ("sim.toml", "lockstep"), "sim_real": ("sim-real.toml", "lockstep"),
-          "other": ("sim-other.toml", "lockstep"), "mujoco": ("sim-mujoco.toml", "lockstep"),
-          "realtime_nominal": ("sim.toml", "realtime")}
+sys.path.insert(0, str(HERE))
+
+from demo_runs import ROBOTS as SIM, demo_command, run_demo  # noqa: E402
+
+from standup.config import default_path  # noqa: E402
+from standup.learning.weights import read_weights  # noqa: E402
+
+#: name -> (the robot, timing)
+ROBOTS = {"nominal": ("nominal", "lockstep"), "sim_real": ("sim_real", "lockstep"),
+          "other": ("other", "lockstep"), "mujoco": ("mujoco", "lockstep"),
+          "realtime_nominal": ("nominal", "realtime")}
 
 
 def judge(weights: Path, robot: str, trials: int) -> dict:
     sim, timing = ROBOTS[robot]
     out = HERE / "runs" / "frozen" / robot
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [sys.executable, "-m", "standup.daemon.cli", "demo", "--weights", str(weights), "--frozen",
-           "--schedule", "none", "--trials", str(trials), "--successes", "0", "--timing", timing,
-           "--sim-config", str(default_path(sim)), "--out", str(out)]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    res = json.loads((out / "demo.json").read_text())
+    code, res = run_demo(demo_command(weights, SIM[sim], out, trials, 0, timing, frozen=True), out)
+    if code != 0 or res is None:
+        raise SystemExit(f"frozen run {out} failed (exit {code})")
     return {"stood": res["stand_ups"], "trials": res["trials"]}
 
 
