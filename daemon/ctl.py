@@ -200,29 +200,43 @@ def main(args: argparse.Namespace) -> int:
     if args.password_file:
         password = Path(args.password_file).read_text().strip()
     payload = payload_of(args)
-    import zenoh
     name = args.name if args.ctl == "send" else args.ctl
+    # `status --wait S`: a script that has just started the daemon asks until it answers (its
+    # Zenoh listener comes up some seconds after the start). Only status is asked again: a
+    # command whose reply was lost may have been carried out.
+    deadline = time.monotonic() + (args.wait if args.ctl == "status" else 0.0)
+    while True:
+        retry = time.monotonic() < deadline
+        code = ask(args, name, payload, password, report=not retry)
+        if code != EXIT_NO_REPLY or not retry:
+            return code
+        time.sleep(0.5)
+
+
+def ask(args: argparse.Namespace, name: str, payload: str | dict[str, Any] | None, password: str | None,
+        report: bool = True) -> int:
+    """One session, one command (or `watch`); prints the reply. `report`: print a missing
+    daemon or reply too (False while `status --wait` will ask again)."""
+    import zenoh
+
+    def no_reply(msg: str) -> int:
+        if report and args.json:
+            print(json.dumps({"ok": False, "error": msg, "no_reply": True}))
+        elif report:
+            print(f"standup ctl {name}: {msg}", file=sys.stderr)
+        return EXIT_NO_REPLY
     try:
         session = zenoh.open(client_config(args.connect, args.zenoh_config, args.user, password))
     except zenoh.ZError as e:
-        msg = (f"cannot connect to {', '.join(args.connect)} (daemon not running, or the credentials "
-               f"were refused): {str(e).split('  at ')[0]}")
-        if args.json:
-            print(json.dumps({"ok": False, "error": msg, "no_reply": True}))
-        else:
-            print(f"standup ctl {name}: {msg}", file=sys.stderr)
-        return EXIT_NO_REPLY
+        return no_reply(f"cannot connect to {', '.join(args.connect)} (daemon not running, or the credentials "
+                        f"were refused): {str(e).split('  at ')[0]}")
     try:
         if args.ctl == "watch":
             return watch(session, args)
         try:
             reply = call(session, args.robot_id, name, payload, timeout=args.timeout)
         except NoReply as e:
-            if args.json:
-                print(json.dumps({"ok": False, "error": str(e), "no_reply": True}))
-            else:
-                print(f"standup ctl {name}: {e}", file=sys.stderr)
-            return EXIT_NO_REPLY
+            return no_reply(str(e))
         print(json.dumps(reply) if args.json else format_reply(name, reply))
         return EXIT_OK if reply.get("ok") else EXIT_REFUSED
     finally:
@@ -251,7 +265,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     def add(name: str, help: str) -> argparse.ArgumentParser:
         return cmds.add_parser(name, help=help, description=help, parents=[common])
 
-    add("status", "the daemon's state, controller, estimate, loop timing and telemetry")
+    s = add("status", "the daemon's state, controller, estimate, loop timing and telemetry")
+    s.add_argument("--wait", type=float, default=0.0, metavar="S",
+                   help="ask again until the daemon answers, for up to S s (a daemon just started; "
+                        "default: %(default)s, ask once)")
     s = add("start", "start a trial: a posture sequence held by the PD servo (ARMED -> RUNNING), or with "
                      "--learning / --resume a learning session (ARMED -> RESETTING)")
     s.add_argument("--learning", action="store_true", help="a learning session on the loaded learner")

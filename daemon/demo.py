@@ -28,6 +28,7 @@ from typing import Any
 
 from standup.config import default_path
 from standup.daemon.states import State
+from standup.daemon.view import DEMO_OUT
 
 DEMO_WEIGHTS = "demo-weights.npz"
 # The demo's exploration noise: sec. 3.4's final sigma2 from the first trial (`--schedule demo`).
@@ -272,7 +273,9 @@ def main(args) -> int:
     Path(args.out).mkdir(parents=True, exist_ok=True)
     write_atomic(Path(args.out) / "demo.json", (json.dumps(summary, indent=1) + "\n").encode())
     if rec is not None:
-        print(f"recording: {rec}\nview it with: standup view {rec}")
+        # bare `standup view` opens the newest recording under the default --out
+        newest = Path(args.out).resolve() == Path(DEMO_OUT).resolve()
+        print(f"recording: {rec}\nview it with: standup view" + (" (it opens the newest recording)" if newest else f" {rec}"))
     return code
 
 

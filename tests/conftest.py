@@ -1,9 +1,11 @@
-"""Shared fixtures: the bundled robot config, and writing modified copies of it."""
+"""Shared fixtures: the bundled robot config, and writing modified copies of it; which
+addresses listen on a TCP port."""
 
 from __future__ import annotations
 
 import re
 import shutil
+import socket
 from pathlib import Path
 
 import pytest
@@ -37,3 +39,14 @@ def config_copy(tmp_path: Path):
 
     edit.dir = tmp_path  # type: ignore[attr-defined]
     return edit
+
+
+def tcp_listeners(port: int) -> set[str]:
+    """The local IPv4 addresses with a TCP listener on `port` (from /proc/net/tcp)."""
+    found = set()
+    for row in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = row.split()[1], row.split()[3]
+        addr, p = local.split(":")
+        if state == "0A" and int(p, 16) == port:           # 0A: LISTEN
+            found.add(socket.inet_ntoa(bytes.fromhex(addr)[::-1]))
+    return found

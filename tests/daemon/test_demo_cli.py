@@ -21,6 +21,7 @@ import rerun as rr
 
 from standup.config import default_path
 from standup.learning.weights import read_weights
+from tests.conftest import tcp_listeners
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 
@@ -142,17 +143,6 @@ def test_subcommands_have_help(sub, tmp_path):
     assert p.returncode == 0 and "usage: standup " + sub in p.stdout
 
 
-def _listening(port: int) -> set[str]:
-    """Local addresses listening on TCP `port` (from /proc/net/tcp)."""
-    out = set()
-    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
-        local, state = line.split()[1], line.split()[3]
-        addr, p = local.split(":")
-        if state == "0A" and int(p, 16) == port:
-            out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
-    return out
-
-
 def _recording(path: Path, mtime: float) -> Path:
     """A small real .rrd at `path`, last modified at `mtime` (s since the epoch)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -200,7 +190,7 @@ def _stopped(p: subprocess.Popen, ports: list[int]) -> str:
     p.send_signal(signal.SIGTERM)
     assert p.wait(30) == 0
     end = time.monotonic() + 60
-    while any(_listening(port) for port in ports):
+    while any(tcp_listeners(port) for port in ports):
         assert time.monotonic() < end, "the Rerun server outlived standup view"
         time.sleep(0.1)
     return p.stderr.read()
@@ -216,7 +206,7 @@ def test_view_serves_the_newest_recording_on_loopback_and_says_where(tmp_path):
         assert line.startswith("standup view: serving runs/standup-new.rrd; open ") and line.count("http") == 2, line
         assert (f"http://localhost:{ports[0]}/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{ports[1]}%2Fproxy "
                 "in a browser") in line, line
-        assert _listening(ports[0]) == {"127.0.0.1"} and _listening(ports[1]) == {"127.0.0.1"}
+        assert tcp_listeners(ports[0]) == {"127.0.0.1"} and tcp_listeners(ports[1]) == {"127.0.0.1"}
         with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/", timeout=30) as r:
             assert r.status == 200
     finally:
@@ -231,7 +221,7 @@ def test_view_serves_several_recordings_on_the_address_bound(tmp_path):
     try:
         assert line.startswith("standup view: serving a.rrd, b.rrd; open "), line
         assert f"http://{socket.gethostname()}:{ports[0]}/" in line, line
-        assert _listening(ports[0]) == {"0.0.0.0"} and _listening(ports[1]) == {"0.0.0.0"}
+        assert tcp_listeners(ports[0]) == {"0.0.0.0"} and tcp_listeners(ports[1]) == {"0.0.0.0"}
     finally:
         err = _stopped(p, ports)
     assert f'Loading "{a.name}"' in err and f'Loading "{b.name}"' in err, err     # Rerun read both

@@ -113,6 +113,17 @@ def test_ctl_commands_have_help(cmd, capsys):
     assert out.startswith(f"usage: standup ctl {cmd}") and "--json" in out
 
 
+def test_status_wait_with_no_daemon_asks_again_then_says_so_once():
+    """`status --wait` (the README's two-process example) with nothing listening: the
+    connection is tried until the wait is over, and the missing daemon reported once."""
+    port = free_port()
+    p = subprocess.run([*STANDUP, "ctl", "status", "--wait", "1.5", "--connect", f"tcp/127.0.0.1:{port}"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3 and p.stdout == ""
+    [line] = p.stderr.splitlines()
+    assert line.startswith(f"standup ctl status: cannot connect to tcp/127.0.0.1:{port}"), p.stderr
+
+
 def test_a_port_in_use_stops_start_up_with_a_clear_error(tmp_path):
     port = free_port()
     text = default_path("daemon.toml").read_text()
