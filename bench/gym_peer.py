@@ -7,7 +7,7 @@
 
 Each run learns on `standup/StandUp-v0` as registered (10-ms steps, eq. 3.22 integrated over
 each step, the fall terminal -15, 10-s episodes, starts drawn by the seed as the daemon's reset
-leaves the robot) with the discount of the thesis's tau = 0.5 s (eq. 3.12; gamma = exp(-dt /
+leaves the robot, observations scaled to order 1: angles in pi rad, rates in 10 rad/s) with the discount of the thesis's tau = 0.5 s (eq. 3.12; gamma = exp(-dt /
 tau) = 0.9802), Stable-Baselines3's default networks and hyperparameters otherwise, one CPU
 thread, until `--minutes` of simulated time have been stepped. Per run: episodes and simulated
 minutes to the first stand-up (the task rules' "stood": upright on the foot for 2 s), stand-ups
@@ -187,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:
         print(json.dumps(r), flush=True)
     res = {"experiment": "gym_peer", "env": gym_env.ENV_ID, "budget_simulated_minutes": a.minutes,
-           "gamma": round(gym_env.discount(), 5), "summary": summary(runs), "hierarchy": hierarchy(a.hierarchy_runs),
+           "gamma": round(gym_env.discount(), 5), "observation_scale": [round(float(v), 6) for v in gym_env.OBS_SCALE],
+           "summary": summary(runs), "hierarchy": hierarchy(a.hierarchy_runs),
            "runs": runs, "date": dt.date.today().isoformat(),
            "command": "python bench/gym_peer.py " + " ".join(sys.argv[1:] if argv is None else argv)}
     a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -5,8 +5,12 @@ estimator the daemon uses, so that third-party RL libraries can be run on our ro
     import standup.sim_bus.gym_env  # registers the id
     env = gym.make("standup/StandUp-v0", render_mode="rgb_array")
 
-- Observation: the lower level's state x = (theta0, theta1, theta2, rates) in rad and rad/s,
-  as estimated from the encoder counts and the inclinometer (drivers.estimator), float32.
+- Observation: the lower level's state x = (theta0, theta1, theta2, rates), as estimated from
+  the encoder counts and the inclinometer (drivers.estimator), scaled to order 1 for function
+  approximators with no input scaling of their own: x / OBS_SCALE, the angles in units of pi
+  rad (180 deg), the rates in units of 10 rad/s (the PD servo's stand-up reaches 1.6 of them);
+  float32, clipped to the observation space, +-2 (+-360 deg) and +-5 (+-50 rad/s).
+  `physical(obs)` gives rad and rad/s back.
 - Action: normalised joint torques in [-1, 1]^2 (hip, knee), times u_max = 24 N m, held for
   one controller period (default 10 ms, the thesis's learning step, sec. 3.4) while the physics
   and sensors run at 1 ms.
@@ -66,6 +70,10 @@ TAU = 0.5
 #: Reward units per second of the episode that the fall terminal is worth: below eq. 3.22's
 #: floor of -1.3 per second.
 FALL_RATE = 1.5
+#: Observation units: (theta0, theta1, theta2) in pi rad, their rates in 10 rad/s.
+OBS_SCALE = np.array([math.pi] * 3 + [10.0] * 3)
+#: The observation space's bound in those units: 2 pi rad, 50 rad/s.
+OBS_HIGH = np.array([2.0] * 3 + [5.0] * 3, dtype=np.float32)
 #: Default episode and step: 10 s of 10 ms steps.
 TIME_LIMIT = 10.0
 CONTROL_PERIOD = 0.01
@@ -75,6 +83,11 @@ def discount(dt: float = CONTROL_PERIOD, tau: float = TAU) -> float:
     """The discount per step of `dt` s that matches the thesis's time constant tau (eq. 2.4):
     exp(-dt / tau); 0.9802 for 10 ms and tau = 0.5 s."""
     return math.exp(-dt / tau)
+
+
+def physical(obs: np.ndarray) -> np.ndarray:
+    """An observation (or a batch, last axis 6) in rad and rad/s: obs * OBS_SCALE."""
+    return np.asarray(obs, dtype=np.float64) * OBS_SCALE
 
 
 def reward_3_22(t: GroundTruth, total_length: float) -> float:
@@ -111,8 +124,7 @@ class StandUpEnv(gym.Env):
         self.u_max = self.cfg.torque_limit
         self.total_length = sum(lp.length for lp in self.cfg.model.links)  # type: ignore[union-attr]
         self.estimator = StateEstimator(self.dt, self.cfg.sensors.encoder.counts_per_rev)
-        high = np.array([2 * math.pi] * 3 + [50.0] * 3, dtype=np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._k = 0
         self._ticks = 0
@@ -122,7 +134,7 @@ class StandUpEnv(gym.Env):
         s = self.robot.sample_sensors()
         est = self.estimator.update(self._k, s.hip_counts, s.knee_counts, s.pitch, s.pitch_rate)
         self._k += 1
-        obs = np.asarray(est.as_tuple(), dtype=np.float32)
+        obs = (np.asarray(est.as_tuple()) / OBS_SCALE).astype(np.float32)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -37,7 +37,7 @@ def _wrappers(env):
 
 def pd_action(obs: np.ndarray, hip_goal: float, knee_goal: float, u_max: float = 24.0) -> np.ndarray:
     """Eq. 3.18's servo without a learned term, as normalised torques, on the observation."""
-    _, hip, knee, _, hip_rate, knee_rate = obs
+    _, hip, knee, _, hip_rate, knee_rate = gym_env.physical(obs)
     return np.array([servo_joint_torque(hip_goal, hip, hip_rate, 0.0, SERVO_K, SERVO_B, u_max),
                      servo_joint_torque(knee_goal, knee, knee_rate, 0.0, SERVO_K, SERVO_B, u_max)], np.float32) / u_max
 
@@ -48,7 +48,8 @@ def fold_then(after):
     folded = []
 
     def policy(k, obs):
-        if not folded and abs(obs[1] - D(-143.0)) < D(7.0) and abs(obs[2] - D(5.0)) < D(7.0):
+        x = gym_env.physical(obs)
+        if not folded and abs(x[1] - D(-143.0)) < D(7.0) and abs(x[2] - D(5.0)) < D(7.0):
             folded.append(k)
         return after(obs) if folded else pd_action(obs, D(-143.0), D(5.0))
     return policy
@@ -92,11 +93,15 @@ def test_the_servos_stand_up_is_stood_and_a_collapse_is_a_fall():
 
 def test_resets_are_drawn_by_the_seed_over_lying_states():
     env = gym.make(gym_env.ENV_ID)
-    starts = np.array([np.degrees(env.reset(seed=s)[0]) for s in range(4)])
+    obs = np.array([env.reset(seed=s)[0] for s in range(4)])
+    # order 1: the angles in pi rad, the rates in 10 rad/s, within the space's bounds
+    assert np.all(np.abs(obs) < 1.0) and env.observation_space.contains(obs[0])
+    starts = np.degrees(gym_env.physical(obs))
+    assert np.allclose(starts[:, 0], 180.0 * obs[:, 0], rtol=1e-6)
     assert np.all((starts[:, 0] > 104.0) & (starts[:, 0] < 108.0))         # lying on the front
     assert np.all(np.abs(starts[:, 1:3]) < 12.0) and np.all(np.abs(starts[:, 3:]) < 5.0)
     assert len({tuple(s) for s in starts}) == 4                             # four seeds, four starts
-    again = np.degrees(env.reset(seed=2)[0])
+    again = np.degrees(gym_env.physical(env.reset(seed=2)[0]))
     assert np.array_equal(again, starts[2])
     # a seed gives the same episode again
     a = [env.reset(seed=5)[0]] + [env.step(np.array([0.5, -0.5], dtype=np.float32))[0] for _ in range(20)]
@@ -143,5 +148,5 @@ def test_through_time_limit_record_episode_statistics_and_a_vector_env():
         obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 2), np.float32))
     assert truncated.all() and not terminated.any() and list(infos["outcome"]) == ["time limit"] * 2
     obs, *_ = envs.step(np.zeros((2, 2), np.float32))                       # the next step resets both
-    assert np.all(np.degrees(obs[:, 0]) > 104.0)
+    assert np.all(np.degrees(gym_env.physical(obs)[:, 0]) > 104.0)
     envs.close()
