@@ -185,9 +185,9 @@ def _ctl(sub: argparse._SubParsersAction) -> None:
 
 def _ray_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
-                   help="run the seeds as Ray tasks: alone, on a Ray started here; with an address "
-                        "(host:6379, auto), on that cluster, whose every node must see --out at the same "
-                        "path (default: local processes, no Ray needed)")
+                   help="run the seeds as Ray tasks: alone, on a Ray started here (or the cluster RAY_ADDRESS "
+                        "names, if set); with an address (host:6379, auto), on that cluster, whose every node "
+                        "must see --out at the same path (default: local processes, no Ray needed)")
     p.add_argument("--workers", type=_count(1),
                    help="seeds running at once (default: one per CPU here; with --ray, all, as the "
                         "cluster's CPUs allow)")

@@ -154,6 +154,9 @@ class _Ray:
                              "the cluster)") from None
         self.ray = ray
         self.started = not ray.is_initialized()
+        if address == LOCAL_RAY and os.environ.get("RAY_ADDRESS"):
+            # Ray's own convention (ray.init()): RAY_ADDRESS names the cluster a bare --ray joins
+            address = os.environ["RAY_ADDRESS"]
         if self.started:
             # ray.init installs its own SIGTERM handler: ours (stop the run as Ctrl-C does) stays.
             term = signal.getsignal(signal.SIGTERM)

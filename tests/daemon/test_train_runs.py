@@ -1,7 +1,9 @@
 """`standup train` as real processes: seeds as Ray tasks give the trial records local processes
 give; a killed worker's seed resumes from its checkpoint and SIGINT stops every seed, on Ray and
-locally; progress reads as words, in a log and on a terminal. Ray runs in the `standup`
-processes only, never in pytest's (which forks for other tests)."""
+locally; progress reads as words, in a log and on a terminal. Ray runs in processes of its own,
+never in pytest's (which forks for other tests): one Ray for the module (`ray_address`, started
+as `--ray` starts it), which every Ray test's `standup` joins, since starting Ray costs about
+15 s a time."""
 
 from __future__ import annotations
 
@@ -27,6 +29,37 @@ from standup.config import default_path
 from standup.daemon import progress, traincmd
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
+
+#: A process holding a Ray started by daemon.pool as a bare `--ray` starts it (2 CPUs), printing
+#: its address, until its stdin closes.
+_RAY_HOLDER = """
+import sys
+import ray
+from standup.daemon import pool
+held = pool._Ray(pool.LOCAL_RAY, 2)
+print(ray.get_runtime_context().gcs_address, flush=True)
+sys.stdin.read()
+held.stop()
+"""
+
+
+@pytest.fixture(scope="module")
+def ray_address():
+    """The address of this module's one Ray (its processes end with the holder's)."""
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    holder = subprocess.Popen([sys.executable, "-c", _RAY_HOLDER], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        address = holder.stdout.readline().strip()
+        assert re.fullmatch(r"[\w.-]+:\d+", address), f"no Ray address from the holder: {address!r}"
+        yield address
+    finally:
+        holder.stdin.close()
+        try:
+            holder.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            holder.kill()
+            holder.wait()
 
 
 @pytest.fixture
@@ -88,31 +121,33 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def test_seeds_on_ray_write_the_records_local_processes_write(tmp_path):
-    """The issue's check: `standup train --ray --seeds 2 --trials 5` on a Ray started in the
-    process, against plain processes; every file lands under --out (a shared path)."""
-    ray_run = subprocess.run([*STANDUP, "train", "--ray", "--seeds", "2", "--trials", "5", "--out", "ray"],
-                             cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert ray_run.returncode == 0, ray_run.stderr
-    local = subprocess.run([*STANDUP, "train", "--seeds", "2", "--trials", "5", "--out", "local"],
-                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert local.returncode == 0, local.stderr
+def test_seeds_on_ray_write_the_records_local_processes_write(tmp_path, ray_address):
+    """The issue's check: `standup train --ray --seeds 2 --trials 5` (on the module's Ray, which
+    RAY_ADDRESS names), against plain processes; every file lands under --out (a shared path)."""
+    # both runs at once: the Ray run's start-up overlaps the local run's trials
+    runs = [subprocess.Popen([*STANDUP, "train", *ray, "--seeds", "2", "--trials", "5", "--out", out], cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+            for ray, out, env in ((["--ray"], "ray", dict(os.environ, RAY_ADDRESS=ray_address)),
+                                  ([], "local", None))]
+    (ray_out, ray_err), (local_out, local_err) = (p.communicate(timeout=300) for p in runs)
+    assert runs[0].returncode == 0, ray_err
+    assert runs[1].returncode == 0, local_err
     for seed in (0, 1):
         ours, theirs = (tmp_path / d / f"seed_{seed}" for d in ("ray", "local"))
         assert (ours / "trials.jsonl").read_text() == (theirs / "trials.jsonl").read_text()
         assert len((ours / "trials.jsonl").read_text().splitlines()) == 5
         assert {p.name for p in ours.iterdir()} >= {"checkpoint.npz", "final.npz", "trials.jsonl"}
-    for out in (ray_run.stdout, local.stdout):
+    for out in (ray_out, local_out):
         assert "None" not in out and "seed 0: finished: 5 trials" in out
         assert re.search(r"seed 1: 5 trials, (no stand-up yet|\d+ stand-up)", out)
 
 
 @pytest.mark.parametrize("ray", [False, True], ids=["local", "ray"])
-def test_a_killed_worker_resumes_its_seed_and_sigint_stops_them_all(tmp_path, train_toml, ray):
+def test_a_killed_worker_resumes_its_seed_and_sigint_stops_them_all(tmp_path, train_toml, ray, request):
     out = tmp_path / "run"
     # a session of its own, so that a failing test can take every process of the run with it
     proc = subprocess.Popen([*STANDUP, "train", "--config", str(train_toml), "--seeds", "2", "--trials", "1000",
-                             "--out", str(out), *(["--ray"] if ray else [])],
+                             "--out", str(out), *(["--ray", request.getfixturevalue("ray_address")] if ray else [])],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True,
                             # a shell's background job inherits SIGINT ignored: this one must hear it
