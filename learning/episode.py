@@ -68,6 +68,16 @@ class ServoCommand:
 
 
 @dataclass(slots=True)
+class DisturbedServoCommand(ServoCommand):
+    """A `ServoCommand` with the robust lower level's disturbance (sec. 5.5,
+    learning.robust_lower): torques (N m) the simulated robot adds at its joints besides the
+    motors' while the command is held. Only the offline environment applies them."""
+
+    hip_disturbance: float = 0.0
+    knee_disturbance: float = 0.0
+
+
+@dataclass(slots=True)
 class TorqueCommand:
     """Joint torques (N m) held for one learning step, with no servo (sec. 3.3.3).
 

@@ -28,7 +28,8 @@ import numpy as np
 
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque, servo_joint_torque
+from standup.learning.episode import (Command, DisturbedServoCommand, Observation, TorqueCommand, knee_lock_torque,
+                                      servo_joint_torque)
 from standup.learning.task import TaskRules
 from standup.learning.trial import TrialStepper
 from standup.sim_bus.config import RobotConfig, load_robot_config
@@ -48,6 +49,8 @@ class Randomization:
     mass: float = 0.0                                   # relative half-width
     viscous: tuple[float, float] | None = None          # N m s/rad, both joints
     coulomb: tuple[float, float] | None = None          # N m, both joints
+    hip_coulomb: tuple[float, float] | None = None      # N m, the hip alone (over `coulomb`)
+    knee_coulomb: tuple[float, float] | None = None     # N m, the knee alone (over `coulomb`)
     friction: tuple[float, float] | None = None         # ground mu
     contact_stiffness: tuple[float, float] | None = None  # N/m, normal and tangential springs
     contact_damping: tuple[float, float] | None = None  # N s/m, normal (tangential x 0.6, as robot.toml)
@@ -77,6 +80,11 @@ class Randomization:
         for key, rng_range in (("viscous", self.viscous), ("coulomb", self.coulomb)):
             if rng_range is not None:
                 changes[key] = {j: rng.uniform(*rng_range) for j in ("hip", "knee")}
+        # one joint's Coulomb friction on its own (sec. 5.5: the hip's 0.5 N m nominal, 3.0 new)
+        for joint, rng_range in (("hip", self.hip_coulomb), ("knee", self.knee_coulomb)):
+            if rng_range is not None:
+                base = changes.get("coulomb") or dict(robot.physics.params.coulomb)
+                changes["coulomb"] = {**base, joint: rng.uniform(*rng_range)}
         if self.friction is not None:
             changes["friction"] = rng.uniform(*self.friction)
         if self.contact_stiffness is not None:
@@ -207,13 +215,15 @@ class SimLearningEnv:
                      servo_joint_torque(gk, knee, est.knee.rate, fk, self.k, self.b, self.u_max))
         self._step(tau_h, tau_k)
 
-    def _step(self, tau_h: float, tau_k: float) -> None:
+    def _step(self, tau_h: float, tau_k: float, w: tuple[float, float] = (0.0, 0.0)) -> None:
         """One tick of the motors with the torques computed `command latency` ticks ago (zero
-        until the first arrives, as a driver that has had no command yet), then sense."""
+        until the first arrives, as a driver that has had no command yet), then sense. `w`:
+        torques at the joints besides the motors' (N m, sec. 5.5's disturbance), at once: the
+        world's push does not wait for the bus."""
         if self.latency[1]:
             self._torques.append((tau_h, tau_k))
             tau_h, tau_k = self._torques.popleft() if len(self._torques) > self.latency[1] else (0.0, 0.0)
-        self.robot.step(tau_h, tau_k)
+        self.robot.step(tau_h, tau_k, *w)
         self._sense()
 
     def _tick_torque(self, c: TorqueCommand) -> None:
@@ -239,13 +249,14 @@ class SimLearningEnv:
             raise RuntimeError("SimLearningEnv.advance: the trial is decided (reset for a new one)")
         trial.hold(c)
         torque = isinstance(c, TorqueCommand)
+        w = (c.hip_disturbance, c.knee_disturbance) if isinstance(c, DisturbedServoCommand) else (0.0, 0.0)
         ph = self.robot.physics
         est = self._estimate()
         while True:
             if torque:
                 self._tick_torque(c)
             else:
-                self._step(*trial.torques(est))
+                self._step(*trial.torques(est), w)
             est = self._estimate()
             obs = trial.observe(est, ph.t)
             if obs is not None:

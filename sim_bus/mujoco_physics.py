@@ -204,8 +204,9 @@ class MujocoPhysics(Physics):
         return d.qacc.copy()
 
     # ----------------------------------------------------------------- dynamics
-    def step(self, tau_hip: float, tau_knee: float) -> None:
-        """Advance one control period holding the joint torques (N m, saturated here)."""
+    def step(self, tau_hip: float, tau_knee: float, w_hip: float = 0.0, w_knee: float = 0.0) -> None:
+        """Advance one control period holding the joint torques (N m, saturated here) and the
+        external torques w at the joints (N m, unsaturated: Physics.step)."""
         lim = self.params.torque_limit
         if not (math.isfinite(tau_hip) and math.isfinite(tau_knee)):
             tau_hip = tau_knee = 0.0
@@ -213,8 +214,8 @@ class MujocoPhysics(Physics):
         tau_knee = float(min(lim, max(-lim, tau_knee)))
         self.tau_applied = (tau_hip, tau_knee)
         d = self.mj_data
-        d.qfrc_applied[self._mj_dof["hip"]] = tau_hip
-        d.qfrc_applied[self._mj_dof["knee"]] = tau_knee
+        d.qfrc_applied[self._mj_dof["hip"]] = tau_hip + float(w_hip)
+        d.qfrc_applied[self._mj_dof["knee"]] = tau_knee + float(w_knee)
         for _ in range(self.substeps):
             mujoco.mj_step(self.mj_model, d)
         self._state[:5] = d.qpos

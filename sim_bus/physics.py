@@ -310,8 +310,10 @@ class Physics:
         return float(ke), float(pe)
 
     # ----------------------------------------------------------------- dynamics
-    def step(self, tau_hip: float, tau_knee: float) -> None:
-        """Advance one control period `dt` holding the joint torques (N m, saturated here)."""
+    def step(self, tau_hip: float, tau_knee: float, w_hip: float = 0.0, w_knee: float = 0.0) -> None:
+        """Advance one control period `dt` holding the joint torques (N m, saturated here) and
+        the external torques w at the joints (N m, not the motors': unsaturated; sec. 5.5's
+        disturbance, learning.robust_lower)."""
         p = self.params
         lim = p.torque_limit
         if not (math.isfinite(tau_hip) and math.isfinite(tau_knee)):
@@ -321,5 +323,5 @@ class Physics:
         tau_knee = float(min(lim, max(-lim, tau_knee)))
         self.tau_applied = (tau_hip, tau_knee)
         planar.step(self._state, self._contact_rows, self._geometry, self._bodies, self._params,
-                    tau_hip, tau_knee, self.dt / self.substeps, self.substeps)
+                    tau_hip + float(w_hip), tau_knee + float(w_knee), self.dt / self.substeps, self.substeps)
         self.t += self.dt

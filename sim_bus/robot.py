@@ -110,9 +110,10 @@ class SimRobot:
         self.physics.set_state(_to_pin(q), _to_pin(v) if v is not None else None)
         self.sensors.reset(self.physics.q[2], self.physics.v[2])
 
-    def step(self, tau_hip: float, tau_knee: float) -> None:
-        """One control period (cfg.physics.dt) with the joint torques held (N m)."""
-        self.physics.step(tau_hip, tau_knee)
+    def step(self, tau_hip: float, tau_knee: float, w_hip: float = 0.0, w_knee: float = 0.0) -> None:
+        """One control period (cfg.physics.dt) with the joint torques held (N m) and external
+        torques w at the joints besides the motors' (N m, Physics.step)."""
+        self.physics.step(tau_hip, tau_knee, w_hip, w_knee)
 
     def set_params(self, **changes: object) -> None:
         """Change physical parameters at run time (see Physics.set_params); the start pose is
