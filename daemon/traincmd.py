@@ -246,6 +246,8 @@ def run_seed(job: SeedJob, report: pool.Report | None = None) -> dict[str, Any]:
     env = SimLearningEnv(load_robot_config(toml), seed=job.seed, one_joint=cfg.one_joint,
                          learning_dt=cfg.learning_dt, velocity_cutoff_hz=cfg.velocity_cutoff_hz,
                          randomization=cfg.randomize if cfg.randomize != Randomization() else None)
+    if isinstance(agent, HierarchicalAgent):
+        agent.disturb = True         # this robot takes a robust lower level's disturbance (sec. 5.5)
     best = max((r["performance"] for r in records if r["outcome"] == "stood"), default=None)
     t0 = time.perf_counter()
     sim_time = 0.0

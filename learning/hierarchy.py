@@ -78,6 +78,12 @@ at the grid's nearest sub-goals; on our robot those sit 11-23 deg from the via-p
 RESULTS.md, E7). One module per posture, each achieved by the same test, the last the final
 goal (upright); the upper level learns nothing (its Q table has one action per posture).
 
+`lower = "robust"` is sec. 5.5's lower level: every module an actor-disturber-critic
+(learning.robust_lower, sec. 5.3.1) whose disturber pushes the joints while the agent learns
+where a disturbance can be applied (`disturb`, set by the offline trainer); the commands then
+carry it (`DisturbedServoCommand`). Frozen, or with `disturb` False (the daemon), there is no
+disturbance and the modules drive as their actor-critics.
+
 `one_joint` is the robot of sec. 3.3.2 (theta2 servoed to 0): X = (theta_m, theta1),
 x = (theta0, theta1, rates), one actor output. `use_r_sub = False` is sec. 3.3.4.
 Pure numpy, no I/O; all randomness from the Generator passed in.
@@ -92,10 +98,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
-from standup.learning.episode import Observation, ServoCommand
+from standup.learning.episode import DisturbedServoCommand, Observation, ServoCommand
 from standup.learning.ingnet import INGnetParams
 from standup.learning.noise import LowPassNoise, NoiseSchedule
 from standup.learning.qlambda import Grid, QLambda, QLambdaParams, SubgoalResult, TrialDepthCounter, r_sub
+from standup.learning.robust_lower import ActorDisturberCritic, RobustLowerParams
 from standup.learning.task import Outcome
 
 D = math.pi / 180.0
@@ -134,6 +141,8 @@ class HRLParams:
     hold_learning: bool = False                              # the final option learns the hold
     route_deg: tuple[tuple[float, ...], ...] = ()            # fixed sub-goal postures (see above)
     linear_modules: str = "final"                            # "final" | "all": who learns 4.41's term
+    lower: str = "plain"                                     # "plain" | "robust" (sec. 5.5, see above)
+    robust: RobustLowerParams = RobustLowerParams()          # the disturber's, with lower = "robust"
 
     def __post_init__(self) -> None:
         n = 2 if self.one_joint else 3
@@ -144,6 +153,8 @@ class HRLParams:
             raise ValueError(f"HRLParams reach: expected 'ball' or 'cell', got {self.reach!r}")
         if self.linear_modules not in ("final", "all"):
             raise ValueError(f"HRLParams linear_modules: expected 'final' or 'all', got {self.linear_modules!r}")
+        if self.lower not in ("plain", "robust"):
+            raise ValueError(f"HRLParams lower: expected 'plain' or 'robust', got {self.lower!r}")
         if self.upper not in ("qlambda", "smdp"):
             raise ValueError(f"HRLParams upper: expected 'qlambda' or 'smdp', got {self.upper!r}")
         if not self.upper_tau > 0.0:
@@ -217,6 +228,9 @@ class HierarchicalAgent:
         self.frozen = False
         self._active = False
         self._linear = p.actor_critic.alpha_l > 0.0     # chapter 4's linear term learns (4.41)
+        #: Robust lower level: the disturbance is applied (the offline environment can; the
+        #: daemon cannot, and leaves it False). A run-time mode like `frozen`.
+        self.disturb = False
         # For telemetry: the lower level's latest TD error (D.21) and value V(x) (3.11).
         self.last_td_error = float("nan")
         self.last_value = float("nan")
@@ -238,7 +252,10 @@ class HierarchicalAgent:
     def module(self, cell: int) -> Module:
         m = self.modules.get(cell)
         if m is None:
-            ac = ActorCritic(self.params.actor_critic, self.net_params, self.net_params, self.n_joints)
+            p = self.params
+            ac = (ActorDisturberCritic(p.actor_critic, p.robust, self.net_params, self.net_params, self.n_joints)
+                  if p.lower == "robust" else
+                  ActorCritic(p.actor_critic, self.net_params, self.net_params, self.n_joints))
             m = Module(self.goals.point(cell), ac)
             if not self.frozen:           # frozen: an untrained module for this trial only
                 self.modules[cell] = m
@@ -333,10 +350,20 @@ class HierarchicalAgent:
         # The linear term's exploration is for learning it: a frozen agent drives with L itself
         # (its action noise follows the schedule, as chapter 3's).
         explore_linear = not self.frozen and (final or self.params.linear_modules == "all")
+        disturbing = self.disturb and not self.frozen and self.params.lower == "robust"
+        actor_turn = not disturbing or self.params.robust.turns == "together" or self.trials % 2 == 1
+        if not actor_turn:                 # the disturber's turn (learning.robust_lower)
+            sigma_s, explore_linear = 0.0, False
         a = self.current.ac.act(x, self.rng, sigma_s, explore_linear)
         self.last_value = a.value
         self._last = (x, a)
-        return self._command(a.f + a.sigma * a.noise)
+        cmd = self._command(a.f + a.sigma * a.noise)
+        if disturbing:
+            explore = self.params.robust.turns == "together" or not actor_turn
+            w = self.current.ac.disturb(x, self.rng, explore).w      # type: ignore[attr-defined]
+            return DisturbedServoCommand(cmd.hip_goal, cmd.knee_goal, cmd.hip_feedback, cmd.knee_feedback,
+                                         float(w[0]), 0.0 if self.params.one_joint else float(w[1]))
+        return cmd
 
     def _command(self, feedback: np.ndarray) -> ServoCommand:
         g = self.current.goal
@@ -516,7 +543,10 @@ def agent_state(agent: HierarchicalAgent) -> tuple[dict, dict[str, np.ndarray]]:
         "depth": agent.depth._trials_by_length.copy(),
     }
     for cell, m in agent.modules.items():
-        for net_name, net in (("critic", m.ac.critic.net), ("actor", m.ac.actor)):
+        nets = [("critic", m.ac.critic.net), ("actor", m.ac.actor)]
+        if isinstance(m.ac, ActorDisturberCritic):
+            nets.append(("disturber", m.ac.disturber))
+        for net_name, net in nets:
             arrays[f"m{cell}_{net_name}_centres"] = net.centres
             arrays[f"m{cell}_{net_name}_scales"] = net.scales
             arrays[f"m{cell}_{net_name}_weights"] = net.weights.copy()
@@ -543,13 +573,16 @@ def restore_agent(params: HRLParams, meta: dict, arrays: dict[str, np.ndarray]) 
     agent.trials, agent.successes = int(meta["trials"]), int(meta["successes"])
     for cell in meta["modules"]:
         m = agent.module(int(cell))
-        for net_name in ("critic", "actor"):
+        robust = isinstance(m.ac, ActorDisturberCritic)
+        for net_name in ("critic", "actor", "disturber") if robust else ("critic", "actor"):
             c, s, w = (arrays[f"m{cell}_{net_name}_{k}"] for k in ("centres", "scales", "weights"))
             net = INGnet.from_arrays(agent.net_params, c, s, w) if len(c) else INGnet(agent.net_params, w.shape[1])
             if net_name == "critic":
                 m.ac.critic.net = net
-            else:
+            elif net_name == "actor":
                 m.ac.actor = net
+            else:
+                m.ac.disturber = net                              # type: ignore[attr-defined]
         linear = arrays.get(f"m{cell}_linear")      # absent in files of chapter 3's actor
         if linear is not None:
             if linear.shape != m.ac.linear.shape:

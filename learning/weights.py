@@ -38,6 +38,7 @@ from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, restore_agent
 from standup.learning.noise import NoiseSchedule
 from standup.learning.qlambda import QLambdaParams
+from standup.learning.robust_lower import RobustLowerParams
 
 FORMAT = "standup-weights"
 FORMAT_VERSION = 1
@@ -60,7 +61,12 @@ def robot_fingerprint(*files: str | Path) -> str:
 
 
 def params_to_dict(params: HRLParams) -> dict[str, Any]:
-    return json.loads(json.dumps(dataclasses.asdict(params)))
+    d = json.loads(json.dumps(dataclasses.asdict(params)))
+    if d["lower"] == "plain":
+        # the plain lower level's files as before the robust one (sec. 5.5) existed: same
+        # header, same params fingerprint, so they resume and load as they did
+        del d["lower"], d["robust"]
+    return d
 
 
 def params_from_dict(d: dict[str, Any]) -> HRLParams:
@@ -68,6 +74,8 @@ def params_from_dict(d: dict[str, Any]) -> HRLParams:
     d["qlambda"] = QLambdaParams(**d["qlambda"])
     d["actor_critic"] = ActorCriticParams(**d["actor_critic"])
     d["noise"] = NoiseSchedule(**d["noise"])
+    if "robust" in d:
+        d["robust"] = RobustLowerParams(**d["robust"])
     for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg"):
         d[k] = tuple(d[k])
     d["route_deg"] = tuple(tuple(r) for r in d.get("route_deg", ()))
