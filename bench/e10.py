@@ -1,0 +1,142 @@
+"""E10 (sec. 5.5): robust RL in the hierarchy's lower level. The three-link robot's stand-up
+learned with plain actor-critic modules and with actor-disturber-critic modules
+(learning/robust_lower.py: u_max = 24 N m, w_max = 10 N m), the upper level's sub-goals the
+fixed route of the learned E7r run (the teacher's fold, then upright); both trained on the
+nominal robot of sec. 5.5 (hip Coulomb friction 0.5 N m), then judged frozen, 100 trials each,
+on that robot and on the new one (hip Coulomb friction 3.0 N m), through the daemon and the
+CAN path.
+
+    .venv/bin/python bench/e10.py [--trials 100] [--workers 2] [--seed 0] [--variants plain robust]
+
+1. Training, offline (`standup train --config config/train-e10-<variant>.toml --seeds 1
+   --first-seed SEED`, bench/runs/E10/<variant>/, resumed from its checkpoints if cut).
+2. The weights judged, by a rule fixed before any was judged: the final weights of the seed
+   (final.npz, seed 0 by default) of each variant's run. Nothing is chosen on the new robot.
+3. Frozen trials: `standup demo --frozen --schedule none --trials N --successes 0 --timing
+   lockstep` on config/sim-e10.toml (the learned robot) and config/sim-e10-new.toml (the new
+   one): the simulated robot on a private bus, the daemon driving it with the learner frozen,
+   no exploration and no disturber (w = 0), every trial from the daemon's own reset (bench/e5.py's
+   `run_one`: a finished run is kept, a cut one resumes). Runs in bench/runs/E10/frozen/.
+
+Summary bench/results/E10.json:
+
+    {"thesis": {"plain": {"learned_env": 27, "new_env": 11}, "robust": {...}, "trials": 100},
+     "ours": {"plain": {"learned_env": n, "new_env": n}, "robust": {...}, "trials": N},
+     "weights": {variant: {"path", "sha256", "training": {...}}}, "date", "command"}
+
+and the bar plot bench/results/E10.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import hashlib
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+
+from e5 import run_one  # noqa: E402
+
+from standup.config import default_path  # noqa: E402
+
+#: Sec. 5.5's results: stand-ups in 100 trials.
+THESIS = {"plain": {"learned_env": 27, "new_env": 11}, "robust": {"learned_env": 17, "new_env": 17}, "trials": 100}
+VARIANTS = ("plain", "robust")
+#: the robot of each column: the learned one (hip Coulomb 0.5 N m) and the new one (3.0 N m)
+ROBOTS = {"learned_env": "sim-e10.toml", "new_env": "sim-e10-new.toml"}
+RUNS = HERE / "runs" / "E10"
+
+
+def train(variant: str, seed: int) -> Path:
+    """Train (or resume) the variant's seed; its final weights."""
+    out = RUNS / variant
+    final = out / f"seed_{seed}" / "final.npz"
+    if not final.exists():
+        cmd = [sys.executable, "-m", "standup.daemon.cli", "train", "--config",
+               str(default_path(f"train-e10-{variant}.toml")), "--out", str(out), "--seeds", "1",
+               "--first-seed", str(seed)]
+        out.mkdir(parents=True, exist_ok=True)
+        with (RUNS / f"{variant}.log").open("a") as log:
+            subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
+    return final
+
+
+def training_summary(weights: Path) -> dict:
+    """Stand-ups while learning (exploring, and the robust runs disturbed every other trial)."""
+    rows = [json.loads(line) for line in (weights.parent / "trials.jsonl").read_text().splitlines()]
+    last = rows[-100:]
+    return {"trials": len(rows), "stand_ups": sum(r["outcome"] == "stood" for r in rows),
+            "stand_ups_last_100": sum(r["outcome"] == "stood" for r in last)}
+
+
+def plot(ours: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), sharey=True)
+    for ax, (who, res) in zip(axes, (("thesis (sec. 5.5)", THESIS), ("ours", ours))):
+        for i, variant in enumerate(VARIANTS):
+            vals = [100.0 * res[variant][env] / res["trials"] for env in ROBOTS]
+            ax.bar([i - 0.18, i + 0.18], vals, width=0.34, color=["tab:blue", "tab:orange"])
+            for x, v in zip((i - 0.18, i + 0.18), vals):
+                ax.text(x, v + 1, f"{v:.0f}", ha="center", fontsize=8)
+        ax.set_xticks(range(len(VARIANTS)), VARIANTS)
+        ax.set_title(who)
+        ax.set_ylim(0, 110)
+    axes[0].set_ylabel("stand-ups, % of frozen trials")
+    axes[1].legend(handles=[plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:orange")],
+                   labels=["learned robot (hip Coulomb 0.5 N m)", "new robot (3.0 N m)"], fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=100, help="frozen trials per controller and robot")
+    ap.add_argument("--workers", type=int, default=2, help="lockstep runs at a time")
+    ap.add_argument("--seed", type=int, default=0, help="the training seed whose final weights are judged")
+    ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS),
+                    help="train and judge these only (the summary needs both: runs are kept for the next call)")
+    a = ap.parse_args()
+    weights = {v: train(v, a.seed) for v in a.variants}
+    jobs = [(v, env) for v in a.variants for env in ROBOTS]
+
+    def judge(job: tuple[str, str]) -> int:
+        v, env = job
+        out = RUNS / "frozen" / f"seed_{a.seed}" / f"{v}-{env}"
+        demo = run_one(weights[v], out, a.trials, 0, ROBOTS[env], frozen=True)
+        print(f"{v} on {env}: {demo['stand_ups']} of {demo['trials']} stood", flush=True)
+        return int(demo["stand_ups"])
+
+    with ThreadPoolExecutor(a.workers) as pool:          # lockstep runs wait for nothing but the CPU
+        counts = dict(zip(jobs, pool.map(judge, jobs)))
+    if set(a.variants) != set(VARIANTS):
+        return 0
+    ours: dict = {v: {env: counts[(v, env)] for env in ROBOTS} for v in VARIANTS} | {"trials": a.trials}
+    res = {"thesis": THESIS, "ours": ours,
+           "weights": {v: {"path": str(w.relative_to(HERE.parent)), "sha256": hashlib.sha256(w.read_bytes()).hexdigest(),
+                           "training": training_summary(w)} for v, w in weights.items()},
+           "rule": f"the final weights of seed {a.seed} of each variant's training run, fixed before judging",
+           "robots": {env: f"config/{sim}" for env, sim in ROBOTS.items()},
+           "date": dt.date.today().isoformat(),
+           "command": ".venv/bin/python bench/e10.py " + " ".join(sys.argv[1:])}
+    name = "E10" if a.seed == 0 else f"E10_seed{a.seed}"
+    (HERE / "results" / f"{name}.json").write_text(json.dumps(res, indent=1) + "\n")
+    plot(ours, HERE / "results" / f"{name}.png")
+    for v in VARIANTS:
+        lost = ours[v]["learned_env"] - ours[v]["new_env"]
+        print(f"{v}: {ours[v]['learned_env']} then {ours[v]['new_env']} of {a.trials} "
+              f"(thesis {THESIS[v]['learned_env']} then {THESIS[v]['new_env']}); lost {lost}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
