@@ -18,10 +18,18 @@ CAN path.
    no exploration and no disturber (w = 0), every trial from the daemon's own reset (bench/e5.py's
    `run_one`: a finished run is kept, a cut one resumes). Runs in bench/runs/E10/frozen/.
 
-Summary bench/results/E10.json:
+4. The same frozen controllers offline too, N trials each (bench/demo_weights.py's
+   `evaluate`: the offline environment and the same trial stepper, starts like the daemon's
+   reset, no noise, robot.toml with the hip's Coulomb friction at 0.5 or 3.0 N m): a second
+   count, beside the daemon's.
+
+`--collect` runs nothing through the daemon and counts what its runs did so far (a run cut by
+a deadline counts its finished trials; "trials_done" then says how many each did). Summary
+bench/results/E10.json:
 
     {"thesis": {"plain": {"learned_env": 27, "new_env": 11}, "robust": {...}, "trials": 100},
      "ours": {"plain": {"learned_env": n, "new_env": n}, "robust": {...}, "trials": N},
+     "ours_offline": {the same, offline},
      "weights": {variant: {"path", "sha256", "training": {...}}}, "date", "command"}
 
 and the bar plot bench/results/E10.png.
@@ -41,15 +49,19 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from e5 import run_one  # noqa: E402
+from demo_weights import evaluate  # noqa: E402
+from e5 import rows_of, run_one  # noqa: E402
 
 from standup.config import default_path  # noqa: E402
+from standup.sim_bus.learning_env import Randomization  # noqa: E402
 
 #: Sec. 5.5's results: stand-ups in 100 trials.
 THESIS = {"plain": {"learned_env": 27, "new_env": 11}, "robust": {"learned_env": 17, "new_env": 17}, "trials": 100}
 VARIANTS = ("plain", "robust")
 #: the robot of each column: the learned one (hip Coulomb 0.5 N m) and the new one (3.0 N m)
 ROBOTS = {"learned_env": "sim-e10.toml", "new_env": "sim-e10-new.toml"}
+#: the same robots offline: robot.toml with the hip's Coulomb friction (N m) drawn at this value
+HIP_COULOMB = {"learned_env": 0.5, "new_env": 3.0}
 RUNS = HERE / "runs" / "E10"
 
 
@@ -105,23 +117,35 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0, help="the training seed whose final weights are judged")
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS),
                     help="train and judge these only (the summary needs both: runs are kept for the next call)")
+    ap.add_argument("--collect", action="store_true",
+                    help="run nothing through the daemon: count the trials its runs have done so far")
     a = ap.parse_args()
     weights = {v: train(v, a.seed) for v in a.variants}
     jobs = [(v, env) for v in a.variants for env in ROBOTS]
 
-    def judge(job: tuple[str, str]) -> int:
+    def judge(job: tuple[str, str]) -> tuple[int, int]:
         v, env = job
         out = RUNS / "frozen" / f"seed_{a.seed}" / f"{v}-{env}"
-        demo = run_one(weights[v], out, a.trials, 0, ROBOTS[env], frozen=True)
-        print(f"{v} on {env}: {demo['stand_ups']} of {demo['trials']} stood", flush=True)
-        return int(demo["stand_ups"])
+        if not a.collect:
+            run_one(weights[v], out, a.trials, 0, ROBOTS[env], frozen=True)
+        rows = rows_of(out)
+        stood = sum(r["outcome"] == "stood" for r in rows)
+        print(f"{v} on {env}: {stood} of {len(rows)} stood", flush=True)
+        return stood, len(rows)
 
     with ThreadPoolExecutor(a.workers) as pool:          # lockstep runs wait for nothing but the CPU
         counts = dict(zip(jobs, pool.map(judge, jobs)))
     if set(a.variants) != set(VARIANTS):
         return 0
-    ours: dict = {v: {env: counts[(v, env)] for env in ROBOTS} for v in VARIANTS} | {"trials": a.trials}
-    res = {"thesis": THESIS, "ours": ours,
+    ours: dict = {v: {env: counts[(v, env)][0] for env in ROBOTS} for v in VARIANTS} | {"trials": a.trials}
+    if any(counts[j][1] != a.trials for j in jobs):      # runs cut short (--collect): what each did
+        ours["trials_done"] = {v: {env: counts[(v, env)][1] for env in ROBOTS} for v in VARIANTS}
+    # The same frozen controllers offline (sim_bus.learning_env, the same trial stepper, starts
+    # like the daemon's reset, no noise): beside the daemon's counts, not instead of them.
+    offline = {v: {env: evaluate(w, a.trials, 0.0, randomization=Randomization(
+        hip_coulomb=(HIP_COULOMB[env],) * 2, start_jitter_deg=3.0))["stood"] for env in ROBOTS}
+        for v, w in weights.items()} | {"trials": a.trials}
+    res = {"thesis": THESIS, "ours": ours, "ours_offline": offline,
            "weights": {v: {"path": str(w.relative_to(HERE.parent)), "sha256": hashlib.sha256(w.read_bytes()).hexdigest(),
                            "training": training_summary(w)} for v, w in weights.items()},
            "rule": f"the final weights of seed {a.seed} of each variant's training run, fixed before judging",
