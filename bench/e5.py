@@ -2,7 +2,8 @@
 from scratch, through the whole CAN path.
 
     .venv/bin/python bench/e5.py [--source tuned] [--robots sim_real,other] [--trials 200]
-                                 [--successes 5] [--workers 2] [--summary-only]
+                                 [--successes 5] [--workers 2] [--scratch-runs N]
+                                 [--no-references] [--summary-only]
 
 Each run is a `standup demo` process (the daemon and the simulated robot on a private bus, in
 lockstep) with the daemon's [learning] parameters, which are sec. 3.4's (alpha_c = alpha_a =
@@ -208,6 +209,8 @@ def main() -> int:
     ap.add_argument("--successes", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scratch-runs", type=int, help="runs from scratch per robot (default: as many as transfer runs)")
+    ap.add_argument("--no-references", action="store_true",
+                    help="leave out the sources' frozen runs on the nominal robot (ours and MuJoCo's)")
     ap.add_argument("--summary-only", action="store_true")
     a = ap.parse_args()
     robots = [r for r in a.robots.split(",") if r]
@@ -228,7 +231,8 @@ def main() -> int:
                        for s in (range(n_scratch) if kind == "scratch" else seeds)]
                 for kind in ("transfer", "scratch", "frozen_before", "frozen_after")} for r in robots}
     # the references: each source on the nominal robot, on our physics and on MuJoCo's
-    refs = {name: [(s, base / name / "frozen_before" / f"seed_{s}") for s in seeds] for name in REFERENCES}
+    refs = {} if a.no_references else {
+        name: [(s, base / name / "frozen_before" / f"seed_{s}") for s in seeds] for name in REFERENCES}
 
     def transfer_then_judge(robot: str, s: int, d: Path) -> str:
         sim = ROBOTS[robot]
@@ -286,7 +290,7 @@ def main() -> int:
         print(f"{r} frozen before {[b['stand_ups'] for b in pr['frozen_before']]}, after "
               f"{[f['stand_ups'] for f in pr['frozen_after']]} of {FROZEN_TRIALS}: "
               f"{pr['sessions_ending_lower']} of {pr['of_sessions']} sessions end lower")
-    for name in REFERENCES:
+    for name in refs:
         print(f"{name} frozen: {[f['stand_ups'] for f in res['frozen'][f'frozen_{name}']]} of {FROZEN_TRIALS}")
     return 0
 
