@@ -1,17 +1,18 @@
 """The final option's linear term tuned over drawn robots (learning.tune), from trained weights.
 
     .venv/bin/python bench/tune_final.py [--from WEIGHTS] [--out DIR] [--generations 12]
-        [--population 24] [--robots 12] [--seed 0]
+        [--population 16] [--robots 10] [--seed 0]
 
 Starts from `--from` (default: seed 0's final weights of the route runs,
-bench/runs/route/seed_0/final.npz, which are the bundled ones, config/DEMO.md), widens the
+bench/runs/route/seed_0/final.npz, which the bundled ones were tuned from, config/DEMO.md), widens the
 linear term to every feature and runs learning.tune's CEM on robots drawn as in training
 (config/train-route.toml [randomize]), each generation on its own robots: never on the robots the
 weights are judged on (config/sim-real.toml's, sim-other.toml's, MuJoCo's), nor on
 bench/demo_weights.py's held-out drawn robots (its seed 202; these are drawn from this run's
-own seed). Resumable: after each generation the state goes to DIR/state.json and the tuned
-weights to DIR/final.npz (default DIR bench/runs/tune). Choose and install the bundled weights
-with `bench/demo_weights.py --also DIR/final.npz --install`.
+own seed). Resumable: after each generation the state goes to DIR/state.json; the tuned
+weights go to DIR/final.npz when the last generation is done (default DIR bench/runs/tune).
+Choose and install the bundled weights with `bench/demo_weights.py --also DIR/final.npz
+--install`.
 """
 
 from __future__ import annotations
@@ -76,10 +77,11 @@ def main() -> int:
             "mean": st.mean.tolist(), "spread": st.spread.tolist(), "history": st.history,
             "date": dt.date.today().isoformat(),
             "command": ".venv/bin/python bench/tune_final.py " + " ".join(sys.argv[1:])}, indent=1).encode())
-        save_weights(a.out / "final.npz", agent, fp, {"tuned_from": str(a.source), "tune": dataclasses.asdict(p),
-                                                    "generation": st.generation})
 
     tune(agent, env, agent.final_cell, p, state, on_generation=save)
+    # written once the run is done: a directory with final.npz holds a finished tuning
+    save_weights(a.out / "final.npz", agent, fp, {"tuned_from": str(a.source), "tune": dataclasses.asdict(p),
+                                                "generation": p.generations})
     print(f"tuned: {a.out / 'final.npz'}")
     return 0
 
