@@ -82,10 +82,19 @@ def source_weights(source: str) -> dict[int, Path]:
     if source in ("route", "tuned"):
         runs = HERE / "runs" / ("route" if source == "route" else "tune")
         return {int(d.name.split("_")[1]): d / "final.npz"
-                for d in sorted(runs.glob("seed_*")) if (d / "final.npz").exists()}
+                for d in sorted(runs.glob("seed_*")) if (d / "final.npz").exists() and tuning_done(d)}
     res = json.loads((HERE / "results" / f"{source}.json").read_text())
     return {r["seed"]: HERE / "weights" / source / f"seed_{r['seed']}" / "checkpoint.npz"
             for r in res["runs"] if r["trial_of_10th_success"] is not None}
+
+
+def tuning_done(d: Path) -> bool:
+    """A run directory of `standup train` (no state.json), or a finished bench/tune_final.py run."""
+    state = d / "state.json"
+    if not state.exists():
+        return True
+    s = json.loads(state.read_text())
+    return s["generation"] >= s["params"]["generations"]
 
 
 def scratch_weights(source: str, seed: int, path: Path) -> Path:
