@@ -422,7 +422,7 @@ def table(fig: dict) -> str:
                      f"{r['cpu_percent']:.0f} % | {r['load_before'][0]} / {r['load_after'][0]} |")
     lines.append(f"\ntargets: lateness median < {TARGETS['lateness_median_us']:.0f} us, p99 < "
                  f"{TARGETS['lateness_p99_us']:.0f} us; SYNC-to-command p99 < {TARGETS['cycle_p99_us']:.0f} us\n")
-    for name, r in fig["realtime"].items():
+    for r in fig["realtime"].values():
         if "telemetry_thread_cpu_percent" in r:
             writer = r["telemetry_writer_cpu_percent"]
             lines.append(f"telemetry (every {r['telemetry_every']}): telemetry thread {r['telemetry_thread_cpu_percent']:.1f} % "
@@ -510,7 +510,8 @@ def main() -> None:
         print(f"\nload {fig['machine']['load_start']} -> {fig['machine']['load_end']}; written: {out}")
         return
     fig["velocity"] = velocity_bench(args.motion_seconds)
-    fig["lockstep"] = {"one process, same thread (standup run, loopback bus)": run_same_thread_sim("lockstep", args.lockstep_seconds),
+    fig["lockstep"] = {"one process, same thread (standup run, loopback bus)":
+                       run_same_thread_sim("lockstep", args.lockstep_seconds),
                        "one process (virtual bus, sim thread)": run_thread_sim("lockstep", args.lockstep_seconds),
                        "two processes (udp_multicast, standup sim)": run_process_sim("lockstep", args.lockstep_seconds)}
     fig["realtime"] = {}

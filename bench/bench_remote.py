@@ -155,7 +155,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="s per phase (telemetry on, off)")
     ap.add_argument("--rounds", type=int, default=200, help="status queries; arm/disarm pairs are half")
     ap.add_argument("--estops", type=int, default=20)
-    ap.add_argument("--every", type=int, default=10, help="[telemetry] every: record every n-th tick (default: the config default)")
+    ap.add_argument("--every", type=int, default=10,
+                    help="[telemetry] every: record every n-th tick (default: the config default)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         on = phase(True, args.seconds, Path(d), args.rounds, args.estops, args.every)

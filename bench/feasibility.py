@@ -80,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "experiment": "feasibility",
         "subgoals": a.subgoals, "tries": len(results), "successes": len(wins),
-        "success_fraction": len(wins) / len(results), "outcomes": {o: sum(r["outcome"] == o for r in results) for o in ("stood", "fell", "jumped", "time limit")},
+        "success_fraction": len(wins) / len(results),
+        "outcomes": {o: sum(r["outcome"] == o for r in results) for o in ("stood", "fell", "jumped", "time limit")},
         "examples": [r["goals_deg"] for r in wins[:10]],
         "wall_s": round(wall, 1), "date": dt.date.today().isoformat(),
         "command": ".venv/bin/python bench/feasibility.py " + " ".join(argv if argv is not None else sys.argv[1:]),

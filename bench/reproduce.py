@@ -1,6 +1,7 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E7|E7r [--seeds 10] [--workers 2] [--ray [ADDRESS]]
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E7|E7r \
+        [--seeds 10] [--workers 2] [--ray [ADDRESS]]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -185,10 +186,12 @@ def table(res: dict) -> str:
     t, o = res["thesis"], res["ours"]
     fmt = lambda v, nd=0: "-" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
     lines = ["| measure | thesis | ours |", "|---|---|---|",
-             f"| runs reaching 10 stand-ups | {fmt(t['runs_succeeding'])}/{fmt(t['of_runs'])} | {o['runs_succeeding']}/{o['of_runs']}"
+             f"| runs reaching 10 stand-ups | {fmt(t['runs_succeeding'])}/{fmt(t['of_runs'])} | "
+             f"{o['runs_succeeding']}/{o['of_runs']}"
              f" ({o['runs_finished']} finished) |",
              f"| runs with any stand-up | {fmt(t.get('runs_with_a_stand_up'))} | {o['runs_with_a_stand_up']} |",
-             f"| mean trials to the 10th stand-up | {fmt(t['mean_trials_to_10th_success'])} | {fmt(o['mean_trials_to_10th_success'])} |",
+             f"| mean trials to the 10th stand-up | {fmt(t['mean_trials_to_10th_success'])} | "
+             f"{fmt(o['mean_trials_to_10th_success'])} |",
              f"| sub-goals in a stand-up | {fmt(t['subgoals'], 1)} | {fmt(o['subgoals'], 1)} |",
              f"| simulated minutes to the 10th | {fmt(t['simulated_minutes'])} | {fmt(o['simulated_minutes'], 1)} |"]
     return "\n".join(lines)
@@ -256,4 +259,4 @@ if __name__ == "__main__":
         raise SystemExit(main())
     except KeyboardInterrupt:        # Ctrl-C or SIGTERM: every seed stopped, each resumes next time
         print("stopped: started again, each seed resumes from its last checkpoint", file=sys.stderr)
-        raise SystemExit(130)
+        raise SystemExit(130) from None

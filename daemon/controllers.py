@@ -20,7 +20,7 @@ from standup.learning.episode import SERVO_B, SERVO_K
 class Controller(ABC):
     name = "controller"
 
-    def start(self, est: StateEstimate, t: float) -> None:
+    def start(self, est: StateEstimate, t: float) -> None:  # noqa: B027 (an optional hook: most need none)
         """Called on the control thread when the controller is switched in."""
 
     @abstractmethod

@@ -201,7 +201,8 @@ class DemoSession:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    head = f"{'trial':>5}  {'outcome':<10}  {'sub-goals':>9}  {'achieved':>8}  {'duration s':>10}  {'reset s':>7}  path (theta_m, theta1 deg)"
+    head = (f"{'trial':>5}  {'outcome':<10}  {'sub-goals':>9}  {'achieved':>8}  {'duration s':>10}  {'reset s':>7}  "
+            "path (theta_m, theta1 deg)")
     lines = [head]
     for r in rows:
         path = " ".join(f"({p[0]:g},{p[1]:g})" for p in r.get("path", []))

@@ -15,10 +15,11 @@ theta_m come from drivers.kinematics in the writer.
 
 Entities: the loader's (rerun-sdk 0.41: robot/<robot name> in the root link's frame, each
 link's visuals at robot/<robot name>/visual_geometries/<link>/visual_<n> in the link's frame, the
-joints at zero on /tf_static), robot/joints/<root link> and robot/joints/<joint> (Transform3D), robot/com (Points3D), state/<name> (Scalars) for every scalar
-field of a row, events/<name> (TextLog) for sparse events, trials/... for each trial's result
-(`trial`). Timelines on every row: "time" (duration, s: t = k dt) and "tick" (sequence: the
-daemon's tick counter k), to step through ticks one by one.
+joints at zero on /tf_static), robot/joints/<root link> and robot/joints/<joint> (Transform3D),
+robot/com (Points3D), state/<name> (Scalars) for every scalar field of a row, events/<name> (TextLog)
+for sparse events, trials/... for each trial's result (`trial`). Timelines on every row: "time"
+(duration, s: t = k dt) and "tick" (sequence: the daemon's tick counter k), to step through ticks
+one by one.
 """
 
 from __future__ import annotations

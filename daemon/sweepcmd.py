@@ -202,7 +202,8 @@ def describe(table: list[dict[str, Any]], names: list[str], measure: str, target
         values = ", ".join(f"{n} = {row[n]:g}" if isinstance(row[n], float) else f"{n} = {row[n]}" for n in names)
         k, n = row["runs_reaching_target"], row["seeds"]
         reach = (f"the {ordinal(target)} stand-up in {row['trials_to_target']:.0f} trials on average" if k == n else
-                 f"{k}/{n} seeds reached the {ordinal(target)} stand-up" + (f" (mean, the others counted at their last trial: {row['trials_to_target']:.0f})" if k else ""))
+                 f"{k}/{n} seeds reached the {ordinal(target)} stand-up"
+                 + (f" (mean, the others counted at their last trial: {row['trials_to_target']:.0f})" if k else ""))
         lines.append(f"point {row['point']}: {values}: {reach}; stand-ups {row['stand_up_rate']:.0%} of trials, "
                      f"{row['late_rate']:.0%} in the last third")
     return lines

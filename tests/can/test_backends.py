@@ -79,13 +79,17 @@ def backend(request, new_udp_group):
         nodes = SimNodes(SimRobot(engine=engine), open_bus(cfg), NODES).start()
         ri = RobotInterface(open_bus(cfg), icfg)
         yield ri, name
-        nodes.stop(); nodes.port.close(); ri.close()
+        nodes.stop()
+        nodes.port.close()
+        ri.close()
     elif name in ("virtual", "loopback"):
         cfg = BusConfig(interface=name, channel=f"back-to-back-{engine}")
         nodes = SimNodes(SimRobot(engine=engine), open_bus(cfg), NODES).start()
         ri = RobotInterface(open_bus(cfg), icfg)
         yield ri, name
-        nodes.stop(); nodes.port.close(); ri.close()
+        nodes.stop()
+        nodes.port.close()
+        ri.close()
     else:
         group, port = new_udp_group()
         proc = subprocess.Popen([sys.executable, "-c", SIM_PROCESS, group, str(port), engine],

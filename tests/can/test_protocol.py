@@ -126,7 +126,8 @@ def test_every_signal_refuses_raw_values_outside_its_dbc_range(proto: Protocol) 
         for sig in msg.signals:
             if sig.name == "Crc" or sig.minimum is None:
                 continue
-            lo_raw, hi_raw = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+            lo_raw, hi_raw = ((-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed
+                              else (0, (1 << sig.length) - 1))
             limits = sorted(((sig.minimum - sig.offset) / sig.scale, (sig.maximum - sig.offset) / sig.scale))
             cases = []
             if math.floor(limits[0]) - 1 >= lo_raw and math.floor(limits[0]) - 1 != -32768:

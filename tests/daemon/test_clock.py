@@ -145,7 +145,7 @@ def test_lockstep_ignores_the_spin_bounds_and_a_fixed_margin_may_fill_the_period
 
 
 def test_under_sched_fifo_the_daemon_spins_at_most_half_the_period(tmp_path):
-    code = f"""
+    code = """
 import dataclasses, logging, threading
 from standup.daemon import main as dmain
 from standup.drivers.bus import BusConfig, open_bus

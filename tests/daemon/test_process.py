@@ -117,7 +117,8 @@ class Children:
         p = subprocess.Popen([*STANDUP, *args], stdout=out, stderr=err, env=full_env,
                              start_new_session=True)
         p.name, p.err_path = name, self.dir / f"{name}.err"
-        out.close(); err.close()
+        out.close()
+        err.close()
         self.procs.append(p)
         return p
 
@@ -504,7 +505,7 @@ def test_in_lockstep_a_stalled_robot_process_is_waited_for_not_tripped(tmp_path,
         time.sleep(stall)
         os.kill(sim.pid, signal.SIGCONT)
         n = len(lst.commands)
-        lst.wait_for(lambda l: len(l.commands) > n + 300, 30.0, "ticks after the stall")
+        lst.wait_for(lambda l, n=n: len(l.commands) > n + 300, 30.0, "ticks after the stall")
     assert lst.driving() and d.poll() is None and sim.poll() is None
     assert "FAULT" not in children.stderr(d), children.stderr(d)[-2000:]
 

@@ -1,8 +1,11 @@
 """Reference trajectory of the simulated robot: the lying start, a servo stand-up attempt
 (hip -143 deg, knee 5 deg for 0.6 s, then upright), then the hip driven into its stop."""
-import json, math, sys
+import json
+import math
+import sys
 from standup.sim_bus.robot import SimRobot, SERVO_K, SERVO_B
-r = SimRobot(seed=0); ph = r.physics
+r = SimRobot(seed=0)
+ph = r.physics
 out = []
 for k in range(2500):
     q, v = ph.q, ph.v

@@ -136,7 +136,8 @@ def test_a_viewer_port_in_use_stops_start_up_naming_file_and_key(tmp_path):
     port = taken.getsockname()[1]
     text = default_path("daemon.toml").read_text()
     text = text.replace('robot = "robot.toml"', f'robot = "{default_path("robot.toml")}"')
-    text = text.replace("enabled = true                  # serve the remote", "enabled = false                 # serve the remote")
+    text = text.replace("enabled = true                  # serve the remote",
+                        "enabled = false                 # serve the remote")
     text = re.sub(r"^serve_port = 0", f"serve_port = {port}", text, flags=re.M)
     text = text.replace('dir = "runs"', f'dir = "{tmp_path / "runs"}"')
     conf = tmp_path / "daemon.toml"

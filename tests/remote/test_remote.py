@@ -143,12 +143,12 @@ def test_estop_zero_torque_on_the_bus_within_two_ticks(served):
         assert ctl(s, "controller", "pd_hold", "--hip-deg=-60", "--knee-deg=20")[0] == 0
         assert ctl(s, "arm")[0] == 0
         k0 = s.spine.k
-        s.wait(lambda: s.spine.k > k0 + 50)
+        s.wait(lambda k0=k0: s.spine.k > k0 + 50)
         code, r = ctl(s, "estop", "--reason", f"test {attempt}")
         assert code == 0 and r["estop"] == "latched"
         k_arrival = r["tick_at_arrival"]
         s.wait(lambda: s.spine.sm.state is State.FAULT)
-        s.wait(lambda: s.bus.commands and s.bus.commands[-1][0] > k_arrival + 5)
+        s.wait(lambda k_arrival=k_arrival: s.bus.commands and s.bus.commands[-1][0] > k_arrival + 5)
         after = [c for c in s.bus.commands if c[0] >= k_arrival]
         before = [c for c in s.bus.commands if k0 < c[0] < k_arrival]
         assert before and all(en and (th, tk) != (0.0, 0.0) for _, _t, th, tk, en in before)   # the motors were driven

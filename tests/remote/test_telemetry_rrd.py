@@ -169,7 +169,6 @@ def test_the_robot_is_its_urdf_moved_by_per_tick_transforms(hil, tmp_path):
             r = poses[name][i][:3, :3]
             assert r[0, 2] == pytest.approx(math.sin(angle), abs=1e-6), (name, i)
         cx, cz = kin.com_offset(pitch[i], hip[i], knee[i])
-        foot_z = kin._foot_z
         m = poses["link3"][i] @ poses["knee"][i] @ poses["hip"][i]
         got = m[:3, :3] @ head + m[:3, 3]
         want = kin.data.oMf[kin.model.getFrameId("head")].translation

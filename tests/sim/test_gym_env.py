@@ -139,7 +139,7 @@ def test_through_time_limit_record_episode_statistics_and_a_vector_env():
                         max_episode_steps=20)
     obs, _ = envs.reset(seed=3)
     assert obs.shape == (2, 6) and not np.array_equal(obs[0], obs[1])     # each its own start
-    for k in range(20):
+    for _ in range(20):
         obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 2), np.float32))
     assert truncated.all() and not terminated.any() and list(infos["outcome"]) == ["time limit"] * 2
     obs, *_ = envs.step(np.zeros((2, 2), np.float32))                       # the next step resets both
