@@ -24,17 +24,20 @@ from standup.learning.episode import ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent, TrialRecord
 from standup.learning.task import TaskRules
 from standup.learning.trial import TrialStepper
+from standup.model.robot import RobotModel, load_robot_model
 
 
 class LearnedController(Controller):
     name = "learned"
 
-    def __init__(self, agent: HierarchicalAgent, urdf: str | Path | None = None, learning_period: int = 10,
-                 rules: TaskRules = TaskRules(), k: float = SERVO_K, b: float = SERVO_B,
-                 u_max: float = 24.0) -> None:
+    def __init__(self, agent: HierarchicalAgent, robot: RobotModel | None = None, learning_period: int = 10,
+                 rules: TaskRules = TaskRules(), k: float = SERVO_K, b: float = SERVO_B) -> None:
+        """robot: the robot driven (its URDF for the kinematics, u_max of eq. 3.18); default the
+        bundled one."""
         self.agent = agent
-        self.kin = Kinematics(urdf)
-        self.trial = TrialStepper(self.kin, learning_period, rules, k, b, u_max, agent.params.one_joint)
+        robot = robot or load_robot_model()
+        self.kin = Kinematics(robot.urdf.path)
+        self.trial = TrialStepper(self.kin, learning_period, rules, k, b, robot.torque_limit, agent.params.one_joint)
         self.record: TrialRecord | None = None
         self._started = False
 
@@ -103,12 +106,10 @@ class LearnerStore:
 
     def __init__(self, robot_toml: str | Path) -> None:
         from standup.learning.weights import robot_fingerprint
-        from standup.sim_bus.config import load_robot_config
 
-        cfg = load_robot_config(robot_toml)
-        self.urdf = cfg.model.path  # type: ignore[union-attr]
+        self.robot = load_robot_model(robot_toml)
+        self.urdf = self.robot.urdf.path
         self.fingerprint = robot_fingerprint(self.urdf, robot_toml)
-        self.u_max = cfg.torque_limit
         self.controller: LearnedController | None = None
         self.source: str | None = None
         self.header: dict | None = None          # the loaded file's header (fingerprints, checksum)
@@ -126,7 +127,7 @@ class LearnerStore:
         from standup.learning.weights import load_weights
 
         agent, meta = load_weights(path, self.fingerprint)
-        return LearnedController(agent, self.urdf, u_max=self.u_max), meta
+        return LearnedController(agent, self.robot), meta
 
     def install(self, controller: LearnedController, path: str | Path, header: dict) -> None:
         self.controller, self.source, self.header = controller, str(path), header

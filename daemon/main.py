@@ -25,7 +25,7 @@ from standup.daemon.safety import Safety
 from standup.daemon.sdnotify import Notifier
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, LocalRobot, RobotInterface
-from standup.sim_bus.config import load_robot_config
+from standup.model.robot import load_robot_model
 
 log = logging.getLogger("standup.daemon")
 
@@ -44,8 +44,8 @@ def prepare(config: str | Path | None, bus: BusConfig | None = None, timing: str
         cfg = _replace(cfg, bus=bus)
     if timing is not None:
         cfg = _replace(cfg, loop=_replace(cfg.loop, timing=timing))
-    robot = load_robot_config(path.parent / cfg.robot)
-    return Prepared(cfg, path, robot.sensors.encoder.counts_per_rev)
+    robot = load_robot_model(path.parent / cfg.robot)
+    return Prepared(cfg, path, robot.counts_per_rev)
 
 
 def _replace(obj, **changes):

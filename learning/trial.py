@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from standup.learning.episode import (SERVO_B, SERVO_K, Command, Observation, ServoCommand, knee_lock_torque,
+from standup.learning.episode import (Command, Observation, ServoCommand, knee_lock_torque,
                                       servo_joint_torque)
 from standup.learning.task import TaskRules, TrialJudge
 
@@ -54,8 +54,8 @@ class TrialStepper:
         torque limit (N m). one_joint: sec. 3.3.2's robot, the knee held at 0 by a stiff servo.
     """
 
-    def __init__(self, kin: TaskKinematics, period: int = 10, rules: TaskRules = TaskRules(),
-                 k: float = SERVO_K, b: float = SERVO_B, u_max: float = 24.0, one_joint: bool = False) -> None:
+    def __init__(self, kin: TaskKinematics, period: int, rules: TaskRules, k: float, b: float, u_max: float,
+                 one_joint: bool = False) -> None:
         if period < 1:
             raise ValueError(f"TrialStepper period: expected >= 1 tick, got {period}")
         self.kin = kin

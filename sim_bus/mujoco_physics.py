@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from standup.config.loader import bounded, choice
-from standup.sim_bus.config import LINKS, RobotConfig
+from standup.model.robot import LINKS
+from standup.sim_bus.config import RobotConfig
 from standup.sim_bus.physics import Physics
 
 mujoco = None      # imported by _require(): an optional extra, and slow to import

@@ -29,10 +29,10 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
+from standup.model.chain import BODY_INDEX, PlanarChain
+from standup.model.robot import LINKS
 from standup.sim_bus import planar
-from standup.sim_bus.config import LINKS, RobotConfig
-
-_BODY_INDEX = {name: i for i, name in enumerate(LINKS)}  # 0 link3, 1 link2, 2 link1
+from standup.sim_bus.config import RobotConfig
 
 
 @dataclass(frozen=True)
@@ -117,16 +117,14 @@ class Physics:
         self._jid = {name: self.model.frames[self.model.getFrameId(name)].parentJoint for name in LINKS}
         self._inertia0 = {name: self.model.inertias[self._jid[name]].copy() for name in LINKS}
         self._mass0 = {lp.name: lp.mass for lp in cfg.model.links}
-        links = {lp.name: lp for lp in cfg.model.links}
-        self.length = tuple(links[n].length for n in LINKS)
-        self.com_offset = tuple(links[n].com for n in LINKS)
-        self.sign_knee, self.sign_hip = cfg.model.joint_axis_sign
+        self.chain = PlanarChain(cfg.model)       # the bookkeeping's kinematics: the robot model's
+        self.sign_knee, self.sign_hip = self.chain.sign_knee, self.chain.sign_hip
         self.limit_knee, self.limit_hip = cfg.model.joint_limit
         self.dt = cfg.physics.dt
         self.substeps = cfg.physics.substeps
         self.contact_names = cfg.contact.points
         # (body index, local x, local z) per contact point, in the link's own frame.
-        self._contact_geom = [(_BODY_INDEX[cfg.model.frames[n][0]],) + cfg.model.frames[n][1:]
+        self._contact_geom = [(BODY_INDEX[cfg.model.frames[n][0]],) + cfg.model.frames[n][1:]
                               for n in self.contact_names]
         self._geometry = np.array(self._contact_geom, dtype=np.float64)
         self._contact_rows = np.zeros((len(self.contact_names), 4))
@@ -139,10 +137,6 @@ class Physics:
         self._state = np.zeros(10)
         self._bodies = np.zeros((3, 6))
         self._params = np.zeros(len(planar.PARAM_NAMES))
-        toe, heel = cfg.model.frames["toe"], cfg.model.frames["heel"]
-        if toe[0] != "link3" or heel[0] != "link3":
-            raise ValueError(f"{cfg.model.path}: toe and heel must be frames of link3")
-        self._foot_centre = (0.5 * (toe[1] + heel[1]), 0.5 * (toe[2] + heel[2]))
         self.params = PhysicalParams(
             masses=MappingProxyType({n: m * getattr(cfg.mass_scale, n) for n, m in self._mass0.items()}),
             viscous=MappingProxyType({"hip": cfg.joints.hip.viscous, "knee": cfg.joints.knee.viscous}),
@@ -191,7 +185,6 @@ class Physics:
                 base.mass * ratio, base.lever.copy(), base.inertia * ratio)
         self.model.gravity.linear = np.array([0.0, 0.0, -p.gravity])
         self._mass = tuple(p.masses[n] for n in LINKS)
-        self._total_mass = sum(self._mass)
         for i, name in enumerate(LINKS):
             jid = self._jid[name]
             inertia = self.model.inertias[jid]
@@ -242,55 +235,22 @@ class Physics:
         self._state[:] = state
         self._contact_rows[:] = np.reshape(rows, self._contact_rows.shape)
 
-    def _origins(self, q: list[float]) -> tuple[float, ...]:
-        """Joint origins and absolute angles (rotation about +y) per body, in LINKS order:
-        (x3, z3, phi3, x2, z2, phi2, x1, z1, phi1)."""
-        x3, z3, phi3 = q[0], q[1], q[2]
-        phi2 = phi3 + self.sign_knee * q[3]
-        phi1 = phi2 + self.sign_hip * q[4]
-        l3, l2, _ = self.length
-        x2 = x3 + l3 * math.sin(phi3)
-        z2 = z3 + l3 * math.cos(phi3)
-        x1 = x2 + l2 * math.sin(phi2)
-        z1 = z2 + l2 * math.cos(phi2)
-        return x3, z3, phi3, x2, z2, phi2, x1, z1, phi1
-
     def points(self, names: tuple[str, ...] | None = None) -> Points:
         """World positions (m) of URDF frames: contact points by default."""
-        o = self._origins(self.q)
+        o = self.chain.origins(self.q)
         out = Points()
-        frames = self.cfg.model.frames  # type: ignore[union-attr]
         for n in names or self.contact_names:
-            body, lx, lz = _BODY_INDEX[frames[n][0]], frames[n][1], frames[n][2]
-            ox, oz, phi = o[3 * body: 3 * body + 3]
-            c, s = math.cos(phi), math.sin(phi)
-            out.x[n] = ox + c * lx + s * lz
-            out.z[n] = oz - s * lx + c * lz
+            out.x[n], out.z[n] = self.chain.point(o, n)
         return out
 
     def com(self) -> tuple[float, float]:
         """Whole-body centre of mass (x, z) in m."""
-        return self._com(self._origins(self.q))
-
-    def _com(self, o: tuple[float, ...]) -> tuple[float, float]:
-        mx = mz = 0.0
-        for body in range(3):
-            ox, oz, phi = o[3 * body: 3 * body + 3]
-            c = self.com_offset[body]
-            mx += self._mass[body] * (ox + c * math.sin(phi))
-            mz += self._mass[body] * (oz + c * math.cos(phi))
-        return mx / self._total_mass, mz / self._total_mass
+        return self.chain.com(self.chain.origins(self.q), self._mass)
 
     def theta_m(self) -> float:
         """Angle (rad) from the vertical of the line from the foot centre (midway between
         toe and heel) to the centre of mass: +pi/2 lying, 0 upright (Fig. 3.1)."""
-        o = self._origins(self.q)
-        cx, cz = self._com(o)
-        x3, z3, phi3 = o[0], o[1], o[2]
-        lx, lz = self._foot_centre
-        fx = x3 + math.cos(phi3) * lx + math.sin(phi3) * lz
-        fz = z3 - math.sin(phi3) * lx + math.cos(phi3) * lz
-        return math.atan2(cx - fx, cz - fz)
+        return self.chain.theta_m(self.q, self._mass)
 
     def touching(self) -> tuple[bool, bool, bool, bool]:
         """Which parts touch the ground now: (foot, knee, hip, head), as the task rules take

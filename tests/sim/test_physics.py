@@ -111,7 +111,7 @@ def test_dropped_robot_settles_with_small_penetration(robot_config, engine):
     assert max(abs(v) for v in robot.physics.v) < 1e-2
     # at rest the ground carries the whole weight
     fz = sum(f[1] for f in robot.truth().contact_forces.values())
-    assert fz == pytest.approx(robot.physics._total_mass * 9.81, rel=1e-3)
+    assert fz == pytest.approx(sum(robot.physics.params.masses.values()) * 9.81, rel=1e-3)
 
 
 def test_upright_robot_stands_and_topples_when_pushed(robot_config, engine):
