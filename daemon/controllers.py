@@ -14,7 +14,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from standup.drivers.estimator import StateEstimate
-from standup.learning.episode import SERVO_B, SERVO_K
+from standup.learning.rewards import SERVO_B, SERVO_K
 
 
 class Controller(ABC):

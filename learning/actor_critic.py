@@ -105,9 +105,6 @@ from .noise import LowPassNoise, exploration_sigma
 
 FloatArray = NDArray[np.float64]
 
-#: Servo gains of eq. 3.18 in SI: k = 0.26 N m/deg and b = 0.017 N m s/deg times 180/pi.
-SERVO_K_NM_PER_RAD = 0.26 * 180.0 / math.pi
-SERVO_B_NMS_PER_RAD = 0.017 * 180.0 / math.pi
 #: Maximum joint torque u_max of sec. 3.2.3, N m.
 U_MAX_NM = 24.0
 
@@ -115,33 +112,6 @@ U_MAX_NM = 24.0
 def h(x: ArrayLike) -> FloatArray:
     """Saturating sigmoid h(x) = (2/pi) arctan((pi/2) x): h'(0) = 1, |h| < 1 (see module doc)."""
     return (2.0 / math.pi) * np.arctan((math.pi / 2.0) * np.asarray(x, dtype=np.float64))
-
-
-def servo_torque(
-    theta_hat: ArrayLike,
-    theta: ArrayLike,
-    theta_dot: ArrayLike,
-    f: ArrayLike,
-    sigma_n: ArrayLike,
-    k: float = SERVO_K_NM_PER_RAD,
-    b: float = SERVO_B_NMS_PER_RAD,
-    u_max: float = U_MAX_NM,
-) -> FloatArray:
-    """Joint torques of eq. 3.18, N m: linear servo toward the sub-goal plus learned feedback,
-
-        tau_j = u_max h((k (theta_hat_j - theta_j) - b theta_dot_j) / u_max + f_j(x) + sigma n_j).
-
-    Args:
-        theta_hat: sub-goal joint angles, rad. theta: joint angles, rad.
-        theta_dot: joint angular velocities, rad/s.
-        f: the actor's output f(x) (3.15), dimensionless (in units of u_max).
-        sigma_n: the exploration term sigma n(t), dimensionless.
-        k: servo stiffness, N m/rad. b: servo damping, N m s/rad. u_max: torque limit, N m.
-    """
-    servo = k * (np.asarray(theta_hat, float) - np.asarray(theta, float)) - b * np.asarray(
-        theta_dot, float
-    )
-    return u_max * h(servo / u_max + np.asarray(f, float) + np.asarray(sigma_n, float))
 
 
 @dataclass(frozen=True)
@@ -277,7 +247,7 @@ class ActorCritic:
     """Lower-level learner: a TD(lambda) critic and an INGnet actor (sec. 3.2.3, Appendix D).
 
     A 100 Hz loop does, per learning step: ``a = ac.act(x, rng, sigma_s)``, apply ``a.u`` (or
-    :func:`servo_torque` with ``a.f`` and ``a.sigma * a.noise``), then
+    learning.rewards.servo_joint_torque (eq. 3.18) with ``a.f`` and ``a.sigma * a.noise``), then
     ``ac.update(x, a, r, x_next)``; at a trial's start ``ac.reset(x0, rng)``.
     """
 

@@ -9,7 +9,6 @@ sends a `TorqueCommand` instead.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -18,22 +17,10 @@ import numpy as np
 from standup.learning.task import Outcome
 
 
-# The servo gains of eq. 3.18, k = 0.26 N m/deg and b = 0.017 N m s/deg, in SI (N m/rad, N m s/rad).
-SERVO_K = math.degrees(0.26)
-SERVO_B = math.degrees(0.017)
 # The one-joint robot of sec. 3.3.2: "theta2 fixed to 0 by servo control", stiffly, whatever
 # the command says for the knee.
 KNEE_LOCK_K = 300.0   # N m/rad
 KNEE_LOCK_B = 6.0     # N m s/rad
-
-
-def servo_joint_torque(goal: float, angle: float, rate: float, feedback: float, k: float, b: float,
-                       u_max: float) -> float:
-    """eq. 3.18 for one joint in floats, N m: u_max h((k (goal - angle) - b rate) / u_max + feedback)
-    with h(x) = (2/pi) arctan((pi/2) x) (learning.actor_critic.servo_torque is the same in numpy).
-    Angles in rad, rate in rad/s, feedback (the learned term plus exploration) in units of u_max."""
-    a = (k * (goal - angle) - b * rate) / u_max + feedback
-    return u_max * (2.0 / math.pi) * math.atan(0.5 * math.pi * a)
 
 
 def knee_lock_torque(knee: float, knee_rate: float) -> float:

@@ -95,7 +95,8 @@ from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import Observation, ServoCommand
 from standup.learning.ingnet import INGnetParams
 from standup.learning.noise import LowPassNoise, NoiseSchedule
-from standup.learning.qlambda import Grid, QLambda, QLambdaParams, SubgoalResult, TrialDepthCounter, r_sub
+from standup.learning.qlambda import Grid, QLambda, QLambdaParams, TrialDepthCounter
+from standup.learning.rewards import SubgoalResult, goal_reward, r_main, r_sub, rate_match, stillness, upper_reward
 from standup.learning.task import Outcome
 
 D = math.pi / 180.0
@@ -372,8 +373,7 @@ class HierarchicalAgent:
             rates = self.rates(obs)
             memory = self.current.desired_rates
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)
-            r_end = 0.0 if memory is None else math.exp(
-                -float(np.sum((rates - memory) ** 2)) / (p.s_thetadot_deg_s * D) ** 2)
+            r_end = 0.0 if memory is None else rate_match(rates, memory, p.s_thetadot_deg_s * D)
             final = self.goal_cell == self.final_cell
             if not self.frozen and not (final and p.hold_learning):
                 self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
@@ -409,7 +409,7 @@ class HierarchicalAgent:
 
     def _r_goal(self, dist: float) -> float:
         """The lower level's reward rate toward its sub-goal, eq. 3.19 (= 4.42), 1/s."""
-        return math.exp(-dist ** 2 / (self.params.s_theta_deg * D) ** 2) - 1.0
+        return goal_reward(dist, self.params.s_theta_deg * D)
 
     def _option_discount(self, t: float) -> float:
         """e^{-(t_T - t)/tau_u} of eq. 4.35 for the option running since `t_option`."""
@@ -440,8 +440,7 @@ class HierarchicalAgent:
                 self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=p.fall_reward)
             elif stood and p.hold_learning:
                 # eq. 4.43 at the final goal: the rates' match to standing still
-                rates = self.rates(obs)
-                r_end = math.exp(-float(rates @ rates) / (p.s_thetadot_deg_s * D) ** 2)
+                r_end = stillness(self.rates(obs), p.s_thetadot_deg_s * D)
                 self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=r_end)
         next_cell, discount = None, None
         # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
@@ -457,7 +456,8 @@ class HierarchicalAgent:
                 next_cell = self.grid.cell(self.posture(obs))
         elif self.t_final is not None:
             # The final goal was reached: R_sub = 1, and R_main = 1 if it stood (3.8-3.10).
-            reward = (1.0 if p.use_r_sub else 0.0) + (1.0 if stood else 0.0)
+            reward = (upper_reward(SubgoalResult.FINAL_GOAL, stood, obs.head_height, p.total_length) if p.use_r_sub
+                      else r_main(stood))
         else:
             reward = 0.0
         if stood:

@@ -47,24 +47,10 @@ from standup.learning.episode import Observation, TorqueCommand
 from standup.learning.hierarchy import TrialRecord
 from standup.learning.ingnet import INGnet, INGnetParams
 from standup.learning.noise import NoiseSchedule
+from standup.learning.rewards import reward_3_22
 from standup.learning.task import Outcome
 
 D = math.pi / 180.0
-
-
-def reward_3_22(head_height: float, theta_m: float, theta0: float, theta1: float, theta0_dot: float,
-                theta1_dot: float, total_length: float, s_theta: float = 60.0 * D,
-                s_thetadot: float = 240.0 * D) -> float:
-    """The hand-crafted reward of eq. 3.22 during a trial, reward units per second.
-
-    Args:
-        head_height: y, m. theta_m: centre-of-mass angle from the vertical, rad.
-        theta0, theta1: pitch of the shank and hip angle, rad (0 upright and straight).
-        theta0_dot, theta1_dot: their rates, rad/s. total_length: L, m.
-        s_theta: width, rad (60 deg). s_thetadot: width, rad/s (240 deg/s).
-    """
-    shape = (theta0 ** 2 + theta1 ** 2) / s_theta ** 2 + (theta0_dot ** 2 + theta1_dot ** 2) / s_thetadot ** 2
-    return 0.3 * head_height / total_length + 0.3 * math.cos(theta_m) + 0.4 * math.exp(-shape) - 1.0
 
 
 @dataclass(frozen=True)

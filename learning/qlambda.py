@@ -1,5 +1,6 @@
 """Upper-level learner (sec. 3.2.2): Q(lambda) over a coarse grid of postures, eqs. 3.1-3.6,
-Boltzmann action selection (3.7) with beta = 0.2 M(T) (sec. 3.3.1), and rewards (3.8-3.10).
+Boltzmann action selection (3.7) with beta = 0.2 M(T) (sec. 3.3.1); its rewards (3.8-3.10) are
+learning.rewards'.
 
 State: the posture X = (theta_m, theta1, theta2), rad, discretised to the nearest point of a
 grid (sec. 3.3.1: 0 <= theta_m <= 90, -150 <= theta1 <= 0, 0 <= theta2 <= 25 deg, steps
@@ -18,9 +19,7 @@ we take moves from the current grid state X(T).
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -225,42 +224,3 @@ class TrialDepthCounter:
 
     def beta(self, t: int) -> float:
         return self.beta_per_trial * self.m(t)
-
-
-class SubgoalResult(str, Enum):
-    """How one upper-level step ended, for R_sub (eq. 3.10)."""
-
-    FINAL_GOAL = "final_goal"
-    SUBGOAL = "subgoal"
-    FAILURE = "failure"
-
-
-def r_main(stood_up: bool) -> float:
-    """R_main of eq. 3.9: 1 on success of stand-up, else 0."""
-    return 1.0 if stood_up else 0.0
-
-
-def r_sub(result: SubgoalResult, head_height: float, total_length: float) -> float:
-    """R_sub of eq. 3.10: 1 at the final goal, 0.25 (Y/L + 1) at a sub-goal, 0 on failure.
-
-    Args:
-        head_height: Y, the head's height at the sub-goal posture, m.
-        total_length: L, the robot's total length, m.
-    """
-    if result is SubgoalResult.FINAL_GOAL:
-        return 1.0
-    if result is SubgoalResult.FAILURE:
-        return 0.0
-    if not (total_length > 0.0 and math.isfinite(head_height)):
-        raise ValueError(
-            f"r_sub: expected total_length > 0 and a finite head_height, got {total_length}, "
-            f"{head_height}"
-        )
-    return 0.25 * (head_height / total_length + 1.0)
-
-
-def upper_reward(
-    result: SubgoalResult, stood_up: bool, head_height: float, total_length: float
-) -> float:
-    """R(T) = R_main + R_sub (eq. 3.8)."""
-    return r_main(stood_up) + r_sub(result, head_height, total_length)

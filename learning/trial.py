@@ -22,8 +22,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from standup.learning.episode import (Command, Observation, ServoCommand, knee_lock_torque,
-                                      servo_joint_torque)
+from standup.learning.episode import Command, Observation, ServoCommand, knee_lock_torque
+from standup.learning.rewards import servo_joint_torque
 from standup.learning.task import TaskRules, TrialJudge
 
 

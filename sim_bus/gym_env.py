@@ -52,7 +52,7 @@ import numpy as np
 from gymnasium import spaces
 
 from standup.drivers.estimator import StateEstimator
-from standup.learning.plain import reward_3_22 as plain_reward
+from standup.learning.rewards import reward_3_22 as plain_reward
 from standup.learning.task import Outcome, TaskRules, TrialJudge
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.learning_env import Randomization, SimLearningEnv

@@ -28,7 +28,8 @@ import numpy as np
 
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque, servo_joint_torque
+from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque
+from standup.learning.rewards import servo_joint_torque
 from standup.learning.task import TaskRules
 from standup.learning.trial import TrialStepper
 from standup.sim_bus.config import RobotConfig, load_robot_config

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from standup.learning.episode import SERVO_B, SERVO_K
+from standup.learning.rewards import SERVO_B, SERVO_K
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.physics import Physics
 from standup.sim_bus.sensors import SensorModel, SensorSample

@@ -6,14 +6,11 @@ import numpy as np
 import pytest
 
 from standup.learning.actor_critic import (
-    SERVO_B_NMS_PER_RAD,
-    SERVO_K_NM_PER_RAD,
     Action,
     ActorCritic,
     ActorCriticParams,
     TDCritic,
     h,
-    servo_torque,
 )
 from standup.learning.ingnet import INGnet, INGnetParams
 
@@ -26,25 +23,6 @@ def test_h_has_unit_slope_and_saturates_at_one():
     assert float(h(1e9)) == pytest.approx(1.0, abs=1e-8)
     assert float(h(-1e9)) == pytest.approx(-1.0, abs=1e-8)
     assert np.all(np.abs(h(np.linspace(-100, 100, 101))) < 1.0)
-
-
-def test_servo_torque_eq_3_18_in_si_units():
-    assert SERVO_K_NM_PER_RAD * math.radians(1.0) == pytest.approx(0.26)
-    assert SERVO_B_NMS_PER_RAD * math.radians(1.0) == pytest.approx(0.017)
-    zero = servo_torque([0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
-    assert zero.tolist() == [0.0, 0.0]
-    # 1 deg of error with no learned term: about 0.26 N m (h is the identity near 0).
-    one_deg = math.radians(1.0)
-    tau = servo_torque([one_deg, 0.0], [0.0, 0.0], [0.0, one_deg], [0.0, 0.0], [0.0, 0.0])
-    assert tau[0] == pytest.approx(0.26, rel=1e-3)
-    assert tau[1] == pytest.approx(-0.017, rel=1e-3)
-    # The learned and noise terms are in units of u_max and add before the saturation.
-    tau = servo_torque([0.0], [0.0], [0.0], [0.5], [-0.2])
-    assert tau[0] == pytest.approx(24.0 * float(h(0.3)))
-    # A 150 deg error (39 N m of servo command) is squashed below u_max = 24 N m.
-    big = servo_torque([math.radians(150.0)], [0.0], [0.0], [0.0], [0.0])
-    assert big[0] == pytest.approx(24.0 * float(h(150 * 0.26 / 24.0)))
-    assert big[0] < 24.0
 
 
 def _critic_with_units() -> TDCritic:

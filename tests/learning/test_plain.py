@@ -1,4 +1,5 @@
-"""The plain actor-critic of sec. 3.3.3 (learning.plain): reward 3.22, the agent's rules, and
+"""The plain actor-critic of sec. 3.3.3 (learning.plain): the agent's rules (reward 3.22:
+test_rewards.py), and
 short runs on the one-joint simulated robot."""
 
 import dataclasses
@@ -8,40 +9,16 @@ import numpy as np
 import pytest
 
 from standup.learning.episode import Observation, TorqueCommand
-from standup.learning.plain import PlainAgent, PlainParams, plain_state, reward_3_22, restore_plain
+from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.task import Outcome
 from standup.learning.trainer import train
 
 D = math.pi / 180
-L = 0.70
 
 
 def obs(t, pitch_deg=95.0, hip_deg=0.0, rates=(0.0, 0.0), theta_m_deg=98.0, head=0.02, outcome=None):
     x = np.array([pitch_deg * D, hip_deg * D, 0.0, rates[0], rates[1], 0.0])
     return Observation(t, x, theta_m_deg * D, head, outcome)
-
-
-def test_reward_3_22_on_hand_made_states():
-    # upright and still: 0.3 + 0.3 + 0.4 - 1 = 0, the largest value
-    assert reward_3_22(L, 0.0, 0.0, 0.0, 0.0, 0.0, L) == pytest.approx(0.0, abs=1e-12)
-    # lying flat: no height, theta_m = 90 deg (cos 0), pitch 90 deg: 0.4 exp(-(90/60)^2) - 1
-    lying = reward_3_22(0.0, 90 * D, 90 * D, 0.0, 0.0, 0.0, L)
-    assert lying == pytest.approx(0.4 * math.exp(-2.25) - 1.0)
-    # half-way: head at L/2, theta_m = 60 deg, pitch 30 deg, hip -60 deg, 120 and 240 deg/s
-    mid = reward_3_22(L / 2, 60 * D, 30 * D, -60 * D, 120 * D, 240 * D, L)
-    shape = (30 ** 2 + 60 ** 2) / 60 ** 2 + (120 ** 2 + 240 ** 2) / 240 ** 2
-    assert mid == pytest.approx(0.15 + 0.3 * 0.5 + 0.4 * math.exp(-shape) - 1.0)
-    assert lying < mid < 0.0
-
-
-def test_gym_env_uses_the_same_reward():
-    from standup.sim_bus import gym_env
-    from standup.sim_bus.robot import GroundTruth
-
-    t = GroundTruth(t=0.0, x=0.0, z=0.0, pitch=0.3, hip=-1.0, knee=0.0, x_rate=0.0, z_rate=0.0,
-                    pitch_rate=1.0, hip_rate=-2.0, knee_rate=0.0, com=(0.0, 0.2), theta_m=0.5,
-                    head_height=0.4, hip_height=0.3, contacts={}, contact_forces={}, tau=(0.0, 0.0))
-    assert gym_env.reward_3_22(t, L) == reward_3_22(0.4, 0.5, 0.3, -1.0, 1.0, -2.0, L)
 
 
 def test_agent_commands_torque_in_range_and_learns_from_3_22_and_the_fall():

@@ -1,21 +1,12 @@
 """Upper level (sec. 3.2.2, 3.3.1): grid and moves, Q(lambda) eqs. 3.1-3.6, Boltzmann 3.7 with
-beta = 0.2 M(T), rewards 3.8-3.10."""
+beta = 0.2 M(T) (the rewards 3.8-3.10: test_rewards.py)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from standup.learning.qlambda import (
-    Grid,
-    QLambda,
-    QLambdaParams,
-    SubgoalResult,
-    TrialDepthCounter,
-    r_main,
-    r_sub,
-    upper_reward,
-)
+from standup.learning.qlambda import Grid, QLambda, QLambdaParams, TrialDepthCounter
 
 
 def test_thesis_grid_has_32_postures_and_one_step_moves():
@@ -158,18 +149,3 @@ def test_beta_is_0_2_times_the_number_of_trials_at_least_t_steps_long():
     assert c.beta(3) == pytest.approx(0.2 * 4)
     with pytest.raises(ValueError, match="T >= 1"):
         c.m(0)
-
-
-def test_upper_rewards_eqs_3_8_to_3_10():
-    length = 0.7
-    assert r_main(True) == 1.0 and r_main(False) == 0.0
-    assert r_sub(SubgoalResult.FINAL_GOAL, 0.7, length) == 1.0
-    assert r_sub(SubgoalResult.FAILURE, 0.7, length) == 0.0
-    assert r_sub(SubgoalResult.SUBGOAL, 0.0, length) == pytest.approx(0.25)  # head on the floor
-    assert r_sub(SubgoalResult.SUBGOAL, 0.35, length) == pytest.approx(0.375)
-    assert r_sub(SubgoalResult.SUBGOAL, length, length) == pytest.approx(0.5)  # "less than 0.5"
-    assert upper_reward(SubgoalResult.FINAL_GOAL, True, 0.7, length) == 2.0
-    assert upper_reward(SubgoalResult.FINAL_GOAL, False, 0.7, length) == 1.0
-    assert upper_reward(SubgoalResult.FAILURE, False, 0.1, length) == 0.0
-    with pytest.raises(ValueError, match="total_length"):
-        r_sub(SubgoalResult.SUBGOAL, 0.1, 0.0)

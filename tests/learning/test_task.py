@@ -203,7 +203,7 @@ def test_ordinary_trials_are_judged_exactly_as_before():
     import numpy as np
 
     from standup.drivers.kinematics import Kinematics
-    from standup.learning.episode import servo_joint_torque
+    from standup.learning.rewards import servo_joint_torque
     from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 
     robot = SimRobot()
