@@ -14,13 +14,13 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from standup.drivers.estimator import StateEstimate
-from standup.learning.episode import SERVO_B, SERVO_K
+from standup.learning.rewards import SERVO_B, SERVO_K
 
 
 class Controller(ABC):
     name = "controller"
 
-    def start(self, est: StateEstimate, t: float) -> None:
+    def start(self, est: StateEstimate, t: float) -> None:  # noqa: B027 (an optional hook: most need none)
         """Called on the control thread when the controller is switched in."""
 
     @abstractmethod
