@@ -103,7 +103,8 @@ def test_timer_slack_is_set_on_the_control_thread():
         open("/proc/self/timerslack_ns").close()
     except OSError:
         pytest.skip("no /proc/self/timerslack_ns here (Linux 4.6+)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    # a liveness bound only, for a host however busy (the import alone takes seconds there)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=280)
     assert out.returncode == 0, out.stderr
     before, after, notes = out.stdout.split(maxsplit=2)
     assert before == "50000" and after == "1" and "timer_slack" not in notes
@@ -165,7 +166,7 @@ code = dmain.run_daemon(prep, stop=stop, spine_ready=ready, local=nodes)
 m = box["spine"].clock.margin
 print("RESULT", code, m.low * 1e6, m.high * 1e6)
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=280, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     if "SCHED_FIFO 10:" in out.stderr:
         pytest.skip("SCHED_FIFO is not permitted here")

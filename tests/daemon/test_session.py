@@ -219,6 +219,7 @@ CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.timeout(1200)     # 5-15 child processes, each importing numpy and writing > 5 MB
 def test_a_checkpoint_write_killed_midway_leaves_the_previous_checkpoint_intact(tmp_path):
     path, base = tmp_path / "checkpoint-000001.npz", tmp_path / "base.npz"
     _, base_arrays = read_weights(base) if base.exists() else (None, None)
