@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from standup.daemon.traincmd import load_train_config
+from standup.daemon.training.train import load_train_config
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.trainer import run_trial
 from standup.sim_bus.learning_env import SimLearningEnv

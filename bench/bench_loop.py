@@ -43,10 +43,10 @@ import can
 import numpy as np
 
 from standup.config import default_path
-from standup.daemon import main as dmain
-from standup.daemon.clock import RealTimeClock, TimingStats
-from standup.daemon.config import ControllerConfig
-from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG, PostureSequence
+from standup.daemon.runtime import service as dmain
+from standup.daemon.runtime.clock import RealTimeClock, TimingStats
+from standup.daemon.runtime.config import ControllerConfig
+from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG, PostureSequence
 from standup.drivers.bus import BusConfig, open_bus
 from standup.learning.weights import write_atomic
 from standup.drivers.estimator import DirtyDerivative, StateEstimator
@@ -160,7 +160,7 @@ def run_spine(bus: BusConfig, timing: str, seconds: float, local=None, services:
     attached = None
     tmp = None
     if services:
-        from standup.daemon.remote import Services
+        from standup.daemon.remote.server import Services
         tmp = Path(tempfile.mkdtemp(prefix="standup-bench-rrd-"))
         tel = dataclasses.replace(prep.cfg.telemetry, dir=str(tmp))
         if TELEMETRY_EVERY is not None:

@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG
+from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 
 SEGMENT = 1.0    # s per sub-goal of the cycle

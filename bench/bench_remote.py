@@ -28,10 +28,10 @@ import can
 import numpy as np
 
 from standup.config import default_path
-from standup.daemon.config import DaemonConfig, LoopConfig, TelemetryConfig, ZenohConfig
-from standup.daemon.loop import Spine
-from standup.daemon.remote import Services
-from standup.daemon.safety import SafetyConfig
+from standup.daemon.runtime.config import DaemonConfig, LoopConfig, TelemetryConfig, ZenohConfig
+from standup.daemon.runtime.loop import Spine
+from standup.daemon.remote.server import Services
+from standup.daemon.runtime.safety import SafetyConfig
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.listener import CommandLog
 from standup.sim_bus.nodes import NodesConfig, SimNodes
@@ -39,7 +39,7 @@ from standup.sim_bus.robot import SimRobot
 
 CLIENT = r"""
 import json, sys, time, zenoh
-from standup.daemon.ctl import call, client_config
+from standup.daemon.cli.ctl import call, client_config
 port, rid, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
 s = zenoh.open(client_config([f"tcp/127.0.0.1:{port}"]))
 call(s, rid, "status")

@@ -42,7 +42,7 @@ sys.path.insert(0, str(HERE))
 from reproduce import config_for  # noqa: E402
 
 from standup.config import default_path  # noqa: E402
-from standup.daemon import traincmd  # noqa: E402
+from standup.daemon.training import train as traincmd  # noqa: E402
 from standup.learning.hierarchy import with_learning_params  # noqa: E402
 from standup.learning.trainer import run_trial  # noqa: E402
 from standup.learning.weights import load_weights, read_weights, write_atomic  # noqa: E402

@@ -7,7 +7,7 @@ from scratch, through the whole CAN path.
 Each run is a `standup demo` process (the daemon and the simulated robot on a private bus, in
 lockstep) with the daemon's [learning] parameters, which are sec. 3.4's (alpha_c = alpha_a =
 0.05; eq. 3.21 with sigma1 = 0.3, sigma2 = 0.05, m1 = 0, m2 = 150) and its session guard
-(daemon/guard.py), up to 200 trials, ended at the 5th stand-up (Fig. 3.17). The robots:
+(daemon/sessions/guard.py), up to 200 trials, ended at the 5th stand-up (Fig. 3.17). The robots:
 
 - sim_real: config/sim-real.toml (robot-real.toml: link masses x1.10 / 0.92 / 1.15, joint and
   ground friction, inclinometer bias and noise; 2 ticks of sensor and 1 of command latency);

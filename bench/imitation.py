@@ -20,7 +20,7 @@ from pathlib import Path
 
 
 from standup.config import default_path
-from standup.daemon.traincmd import load_train_config
+from standup.daemon.training.train import load_train_config
 from standup.learning import imitation
 from standup.sim_bus.learning_env import SimLearningEnv
 from standup.sim_bus.teacher import PD_SEQUENCE_DEG, pd_stand_up

@@ -68,7 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from standup.config import default_path
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HRLParams
 from standup.learning.plain import PlainParams
 

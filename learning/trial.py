@@ -1,5 +1,5 @@
 """One trial path: a learner's trial tick by tick, the same offline (sim_bus.learning_env) and in
-the daemon (daemon/learned.py).
+the daemon (daemon/controllers/learned.py).
 
 Per tick (1 ms) the caller gives the state estimate (what the real robot has) and:
 

@@ -1,7 +1,7 @@
 """The offline learning environment: the simulated robot with the daemon's sensor path
 (sensor models -> state estimator -> kinematics), fast, without a bus.
 
-A trial goes through learning.trial's `TrialStepper`, the one the daemon runs (daemon/learned.py):
+A trial goes through learning.trial's `TrialStepper`, the one the daemon runs (daemon/controllers/learned.py):
 each `advance` holds the command and runs 1 ms ticks of eq. 3.18 on the state estimate until the
 learner is due (`learning_dt / dt` ticks, sec. 3.4: servo 1 ms, learning 10 ms, or earlier when
 the task rules, judging every tick from kinematics on the estimate, decide the trial).
@@ -134,7 +134,7 @@ class SimLearningEnv:
 
     def reset(self, start: Snapshot | None = None, rng: np.random.Generator | None = None) -> Observation:
         """A new trial from the lying robot at rest. With `Randomization.start_jitter_deg`, from
-        where a reset like the daemon's leaves it (daemon/session.py: the PD servo's goals move
+        where a reset like the daemon's leaves it (daemon/sessions/session.py: the PD servo's goals move
         at RESET_SPEED from where the joints are to straight, then hold them until at rest):
         here from up to that many degrees off the joints' angles, then START_HOLD_S straight.
         Why: the daemon's resets left the nominal robot 0.4-0.6 deg in pitch and 0.5-0.9 deg in

@@ -83,7 +83,7 @@ class SimConfig:
     """What `run_sim` needs: the robot (None: the bundled config/robot.toml), the nodes, the
     test-rig channel (None: no Zenoh channel), and the physics engine ("builtin" or "mujoco",
     with MuJoCo's own settings: `sim_bus.mujoco_physics.MujocoConfig`, None: its defaults), and
-    sim.toml's [realtime] (daemon.realtime.RealtimeConfig; `standup sim` applies it in its own
+    sim.toml's [realtime] (daemon.runtime.realtime.RealtimeConfig; `standup sim` applies it in its own
     process; its gc_freeze is honoured here, None: freeze)."""
 
     robot: RobotConfig | None = None

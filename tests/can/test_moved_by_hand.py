@@ -8,7 +8,7 @@ import itertools
 import math
 import random
 
-from standup.daemon.safety import Safety, SafetyConfig
+from standup.daemon.runtime.safety import Safety, SafetyConfig
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.sim_bus.nodes import NodesConfig, SimNodes

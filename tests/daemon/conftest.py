@@ -8,8 +8,8 @@ import itertools
 
 import pytest
 
-from standup.daemon.config import DaemonConfig, LoopConfig
-from standup.daemon.loop import Spine
+from standup.daemon.runtime.config import DaemonConfig, LoopConfig
+from standup.daemon.runtime.loop import Spine
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.sim_bus.nodes import NodesConfig, SimNodes

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from standup.config.loader import ConfigError
-from standup.daemon.clock import RealTimeClock, SpinMargin
-from standup.daemon.config import load_daemon_config
+from standup.daemon.runtime.clock import RealTimeClock, SpinMargin
+from standup.daemon.runtime.config import load_daemon_config
 
 US = 1e-6
 
@@ -93,8 +93,8 @@ def test_bad_spin_bounds_stop_start_up_naming_file_and_key(tmp_path, loop, needl
 
 
 def test_timer_slack_is_set_on_the_control_thread():
-    code = ("from standup.daemon.config import load_daemon_config\n"
-            "from standup.daemon.main import apply_realtime\n"
+    code = ("from standup.daemon.runtime.config import load_daemon_config\n"
+            "from standup.daemon.runtime.service import apply_realtime\n"
             "cfg, _ = load_daemon_config()\n"
             "before = open('/proc/self/timerslack_ns').read().strip()\n"
             "notes = apply_realtime(cfg)\n"
@@ -147,7 +147,7 @@ def test_lockstep_ignores_the_spin_bounds_and_a_fixed_margin_may_fill_the_period
 def test_under_sched_fifo_the_daemon_spins_at_most_half_the_period(tmp_path):
     code = """
 import dataclasses, logging, threading
-from standup.daemon import main as dmain
+from standup.daemon.runtime import service as dmain
 from standup.drivers.bus import BusConfig, open_bus
 from standup.sim_bus.nodes import SimNodes
 from standup.sim_bus.robot import SimRobot

@@ -166,7 +166,7 @@ def _recording(path: Path, mtime: float) -> Path:
 
 
 def test_view_finds_the_newest_recording_where_the_demo_and_the_daemon_write(tmp_path, monkeypatch):
-    from standup.daemon import view
+    from standup.daemon.cli import view
     monkeypatch.chdir(tmp_path)
     folders = view.recording_folders(None)          # the bundled daemon.toml's [telemetry] dir
     assert folders == [Path("runs/demo"), Path("runs")]

@@ -1,4 +1,4 @@
-"""The learning session's guard (daemon/guard.py): the best weights kept, a fallback to them
+"""The learning session's guard (daemon/sessions/guard.py): the best weights kept, a fallback to them
 when the stand-up rate drops, the noise shrunk, each decision in the trial's row. On a real
 agent, then through a session on the simulated robot's bus whose learner is made to degrade."""
 
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig
-from standup.daemon.guard import SessionGuard
-from standup.daemon.learned import LearnerStore
-from standup.daemon.session import LearningSession, prepare_session
-from standup.daemon.states import State
-from standup.daemon.trials import SessionRunner
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.sessions.guard import SessionGuard
+from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.states import State
+from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.hierarchy import agent_state
 from standup.learning.weights import load_weights, read_weights
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks

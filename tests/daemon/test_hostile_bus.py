@@ -9,8 +9,8 @@ import random
 
 import can
 
-from standup.daemon.controllers import PDHold
-from standup.daemon.states import State
+from standup.daemon.controllers.base import PDHold
+from standup.daemon.runtime.states import State
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.protocol import COUNTER_MODULO, EncoderFrame, FrameId, Protocol, crc8
 from standup.sim_bus.faults import DeviceFaults
@@ -128,7 +128,7 @@ def _readings(spine, hip=True, knee=True, pitch=True):
 
 
 def test_a_tick_the_host_was_late_for_does_not_count_towards_staleness(hil):
-    from standup.daemon.safety import Safety, SafetyConfig
+    from standup.daemon.runtime.safety import Safety, SafetyConfig
 
     spine, sim = hil()
     ready(spine)

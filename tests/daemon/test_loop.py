@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from standup.daemon.controllers import Damping, PDHold, PostureSequence
-from standup.daemon.loop import RequestError
-from standup.daemon.states import State
+from standup.daemon.controllers.base import Damping, PDHold, PostureSequence
+from standup.daemon.runtime.loop import RequestError
+from standup.daemon.runtime.states import State
 from tests.daemon.conftest import request, run_ticks
 
 D = math.radians
@@ -178,7 +178,7 @@ def test_soft_limit_and_saturation(hil):
 
 
 def test_learned_controller_runs_trials_through_the_bus(hil):
-    from standup.daemon.learned import LearnedController
+    from standup.daemon.controllers.learned import LearnedController
     from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 
     spine, sim = hil()

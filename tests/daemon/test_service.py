@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from standup.daemon.cli import build_parser
-from standup.daemon.config import load_daemon_config
+from standup.daemon.runtime.config import load_daemon_config
 
 UNIT = Path(__file__).resolve().parents[2] / "config" / "standup.service"
 

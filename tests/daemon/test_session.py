@@ -1,4 +1,4 @@
-"""Learning sessions on the simulated robot through the bus (daemon/session.py): the daemon's
+"""Learning sessions on the simulated robot through the bus (daemon/sessions/session.py): the daemon's
 own reset between trials, the lay-down from standing, the session's files, and checkpoints
 that survive a write killed midway. Real parts: the loopback bus, the simulated robot's
 nodes, weight files on disk."""
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig
-from standup.daemon.learned import LearnerStore
-from standup.daemon.session import LearningSession, ResetController, prepare_session
-from standup.daemon.states import State
-from standup.daemon.trials import SessionRunner
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.sessions.session import LearningSession, ResetController, prepare_session
+from standup.daemon.runtime.states import State
+from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
 from standup.learning.weights import read_weights, save_weights

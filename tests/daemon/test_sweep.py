@@ -10,7 +10,7 @@ from argparse import Namespace
 import pytest
 
 from standup.config import default_path
-from standup.daemon import sweepcmd
+from standup.daemon.training import sweep as sweepcmd
 
 
 def test_a_sweep_writes_its_table_and_plot_and_resumes(tmp_path, capsys):

@@ -24,7 +24,8 @@ from pathlib import Path
 import pytest
 
 from standup.config import default_path
-from standup.daemon import progress, traincmd
+from standup.daemon.training import progress
+from standup.daemon.training import train as traincmd
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig
-from standup.daemon.learned import LearnerStore
-from standup.daemon.session import LearningSession, prepare_session
-from standup.daemon.states import State
-from standup.daemon.trials import SessionRunner
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.states import State
+from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.trainer import run_trial
 from standup.learning.weights import read_weights
 from standup.sim_bus.learning_env import SimLearningEnv

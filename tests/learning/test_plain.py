@@ -93,7 +93,7 @@ def test_hip_range_stop_holds_a_full_push():
 def test_standup_train_runs_the_plain_agent_and_resumes(tmp_path):
     import json
 
-    from standup.daemon import traincmd
+    from standup.daemon.training import train as traincmd
     from standup.learning.weights import WeightsError, load_weights, robot_fingerprint
 
     base, path = traincmd.load_train_config(None)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.plain import PlainAgent
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig, TelemetryConfig, ZenohConfig
-from standup.daemon.loop import Spine
-from standup.daemon.remote import Services
+from standup.daemon.runtime.config import LearningConfig, TelemetryConfig, ZenohConfig
+from standup.daemon.runtime.loop import Spine
+from standup.daemon.remote.server import Services
 from standup.drivers.bus import BusConfig, open_bus
 from standup.sim_bus.nodes import SimNodes
 from standup.drivers.listener import CommandLog

@@ -5,7 +5,7 @@ state, and a client without valid credentials cannot connect at all."""
 from __future__ import annotations
 
 from standup.config import default_path
-from standup.daemon.states import State
+from standup.daemon.runtime.states import State
 from tests.remote.conftest import ctl
 
 
@@ -50,7 +50,7 @@ def test_a_viewer_cannot_forge_faults_status_or_liveliness(served, tmp_path):
 
     import zenoh
 
-    from standup.daemon.ctl import client_config
+    from standup.daemon.cli.ctl import client_config
 
     conf = acl_config(tmp_path)
     s = served(zenoh_config=conf)

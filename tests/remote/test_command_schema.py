@@ -1,5 +1,5 @@
 """The published command schema: the committed files are what the generator writes, and a
-client that knows only daemon/commands.schema.json, a plain Zenoh session and a stock JSON
+client that knows only daemon/remote/commands.schema.json, a plain Zenoh session and a stock JSON
 Schema validator (no standup code builds or checks its payloads) sends every command and every
 form of it, and gets well-formed replies; what the schema refuses, the daemon refuses too,
 naming the key.
@@ -18,13 +18,13 @@ import pytest
 import zenoh
 
 from standup.config import default_path
-from standup.daemon import commands
-from standup.daemon.config import LearningConfig
+from standup.daemon.remote import commands
+from standup.daemon.runtime.config import LearningConfig
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import robot_fingerprint, save_weights
 from standup.sim_bus.config import load_robot_config
 
-SCHEMA_FILE = Path(__file__).parents[2] / "daemon" / "commands.schema.json"
+SCHEMA_FILE = Path(__file__).parents[2] / "daemon" / "remote" / "commands.schema.json"
 
 
 def test_the_committed_schema_and_table_are_what_the_generator_writes():

@@ -15,9 +15,9 @@ import random
 import pytest
 import zenoh
 
-from standup.daemon.ctl import client_config
-from standup.daemon.commands import COMMANDS, MAX_PAYLOAD
-from standup.daemon.states import State
+from standup.daemon.cli.ctl import client_config
+from standup.daemon.remote.commands import COMMANDS, MAX_PAYLOAD
+from standup.daemon.runtime.states import State
 
 PER_KEY = 500
 KEYS = {"start": ["sequence_deg", "reach_deg", "time_limit", "final_time", "learning", "resume", "trials"],

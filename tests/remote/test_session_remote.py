@@ -8,8 +8,8 @@ import json
 import numpy as np
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig
-from standup.daemon.states import State
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.runtime.states import State
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import read_weights, robot_fingerprint, save_weights
 from standup.sim_bus.config import load_robot_config

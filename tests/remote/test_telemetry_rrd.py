@@ -18,14 +18,14 @@ import pytest
 import rerun as rr
 
 from standup.config import default_path
-from standup.daemon.config import LearningConfig, TelemetryConfig
-from standup.daemon.controllers import PDHold
-from standup.daemon.learned import LearnerStore
-from standup.daemon.recording import ROBOT_FRAME
-from standup.daemon.session import LearningSession, prepare_session
-from standup.daemon.states import State
-from standup.daemon.telemetry import Telemetry
-from standup.daemon.trials import SessionRunner
+from standup.daemon.runtime.config import LearningConfig, TelemetryConfig
+from standup.daemon.controllers.base import PDHold
+from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.telemetry.recording import ROBOT_FRAME
+from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.states import State
+from standup.daemon.telemetry.publish import Telemetry
+from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.kinematics import Kinematics
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 from tests.remote.conftest import ctl
@@ -197,7 +197,7 @@ def test_a_learning_sessions_trials_are_entities_of_the_daemons_recording(hil, t
     session = LearningSession(prepare_session(store, cfg), store, cfg, trials=2)
     runner = SessionRunner(spine)
     spine.on_tick.append(runner.on_tick)
-    runner.listeners.append(tel.trial)                 # as daemon.remote.Services wires it
+    runner.listeners.append(tel.trial)                 # as daemon.remote.server.Services wires it
     request(spine, spine.arm)
     request(spine, lambda: (session.begin(spine.controller, spine.k, spine.last.readings.t), runner.start(session)))
     run_ticks(spine, 200_000, until=lambda s: runner.session is None)
@@ -238,7 +238,7 @@ def test_every_nth_tick(hil, tmp_path):
 
 
 def test_learned_controller_streams_td_error_and_value(hil, tmp_path):
-    from standup.daemon.learned import LearnedController
+    from standup.daemon.controllers.learned import LearnedController
     from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 
     spine, _ = hil()
@@ -298,10 +298,10 @@ def test_the_writer_ends_the_recording_on_a_truncated_message(tmp_path):
     # The daemon killed in the middle of a write: half a message, then the end of input. The rows
     # before it are in a complete file, and the writer exits normally.
     import pickle
-    from standup.daemon.telemetry import SCALARS
-    from standup.daemon.telemetry_writer import ROW, Sinks
+    from standup.daemon.telemetry.publish import SCALARS
+    from standup.daemon.telemetry.writer import ROW, Sinks
     path = tmp_path / "t.rrd"
-    proc = subprocess.Popen([sys.executable, "-m", "standup.daemon.telemetry_writer"],
+    proc = subprocess.Popen([sys.executable, "-m", "standup.daemon.telemetry.writer"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     sinks = Sinks(str(path), "", 0, "standup-t", str(default_path("robot.urdf")))
     pickle.dump(("open", sinks, SCALARS), proc.stdin)

@@ -11,7 +11,7 @@ import pytest
 
 from standup.config import default_path
 from standup.config.loader import ConfigError
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 from standup.learning import imitation
 from standup.sim_bus.learning_env import SimLearningEnv
 from standup.sim_bus.teacher import pd_stand_up

@@ -3,16 +3,16 @@
 The msgspec Structs below are the only statement of what a command accepts. The daemon decodes
 a query's payload into them (`decode`: strict JSON, unknown keys refused, every type and range
 checked, each refusal naming the key at fault); the JSON Schema file that clients in any
-language read (daemon/commands.schema.json) and the command table of daemon/REMOTE.md are
+language read (daemon/remote/commands.schema.json) and the command table of daemon/remote/REMOTE.md are
 written from them by
 
-    python -m standup.daemon.commands            # rewrite both files
-    python -m standup.daemon.commands --check    # exit 1 if either is not what it would write
+    python -m standup.daemon.remote.commands            # rewrite both files
+    python -m standup.daemon.remote.commands --check    # exit 1 if either is not what it would write
 
 so a payload changes in this file alone, and tests/remote/test_command_schema.py fails while
 the published files lag behind. The error messages quote the same JSON Schema the clients see.
 
-This module imports no Zenoh: the e-stop latches before anything here runs (daemon/remote.py).
+This module imports no Zenoh: the e-stop latches before anything here runs (daemon/remote/server.py).
 """
 
 import argparse
@@ -27,16 +27,16 @@ from typing import Annotated, Any, Literal, Union
 import msgspec
 from msgspec import UNSET, Meta, Struct, UnsetType
 
-from standup.daemon.config import LearningConfig
-from standup.daemon.safety import SafetyConfig
-from standup.daemon.states import State
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.runtime.safety import SafetyConfig
+from standup.daemon.runtime.states import State
 
 MAX_PAYLOAD = 64 * 1024   # bytes; no command needs more
 MAX_ERROR = 500           # characters of an error reply; a hostile value is not echoed whole
 HERE = Path(__file__).parent
 SCHEMA_FILE = HERE / "commands.schema.json"
 REMOTE_MD = HERE / "REMOTE.md"
-TABLE_BEGIN = "<!-- commands table: written by `python -m standup.daemon.commands` from daemon/commands.py -->"
+TABLE_BEGIN = "<!-- commands table: written by `python -m standup.daemon.remote.commands` from daemon/remote/commands.py -->"
 TABLE_END = "<!-- end of the commands table -->"
 
 
@@ -81,7 +81,7 @@ class NoPayload(Payload):
 
 
 class PostureTrial(Payload):
-    """A posture-sequence trial held by the PD servo (daemon/trials.py): RUNNING until the last
+    """A posture-sequence trial held by the PD servo (daemon/sessions/trials.py): RUNNING until the last
     sub-goal has been held `final_time` s, then ARMED with the previous controller."""
 
     sequence_deg: SubGoals
@@ -91,7 +91,7 @@ class PostureTrial(Payload):
 
 
 class NewSession(Payload):
-    """A new learning session of the loaded learner (daemon/session.py)."""
+    """A new learning session of the loaded learner (daemon/sessions/session.py)."""
 
     learning: Literal[True]
     trials: Trials = UNSET
@@ -435,7 +435,7 @@ def schema() -> dict[str, Any]:
         "title": "standup daemon commands",
         "description": "The payload of each command query standup/<robot_id>/cmd/<name> (properties.<name>; "
                        "an empty payload is {}) and its reply ($defs/Reply). Written by "
-                       "`python -m standup.daemon.commands` from daemon/commands.py: do not edit.",
+                       "`python -m standup.daemon.remote.commands` from daemon/remote/commands.py: do not edit.",
         "type": "object",
         "properties": commands,
         "additionalProperties": False,
@@ -494,9 +494,9 @@ def remote_md_text(current: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m standup.daemon.commands",
-                                 description="Write daemon/commands.schema.json and daemon/REMOTE.md's command "
-                                             "table from the payload types in daemon/commands.py.")
+    ap = argparse.ArgumentParser(prog="python -m standup.daemon.remote.commands",
+                                 description="Write daemon/remote/commands.schema.json and daemon/remote/REMOTE.md's command "
+                                             "table from the payload types in daemon/remote/commands.py.")
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 if either file is stale")
     args = ap.parse_args(argv)
     stale = []
@@ -506,7 +506,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.check:
                 path.write_text(text)
     for path in stale:
-        print(f"{path}: {'stale (python -m standup.daemon.commands writes it)' if args.check else 'written'}")
+        print(f"{path}: {'stale (python -m standup.daemon.remote.commands writes it)' if args.check else 'written'}")
     return 1 if args.check and stale else 0
 
 

@@ -42,7 +42,7 @@ def bind_address(text: str) -> str:
 def recording_folders(config: str | None) -> list[Path]:
     """Where recordings land: the demo's default --out, and [telemetry] dir of `config` (None:
     the bundled daemon.toml). Raises ConfigError for a bad config."""
-    from standup.daemon.config import load_daemon_config
+    from standup.daemon.runtime.config import load_daemon_config
     cfg, _ = load_daemon_config(config)
     folders = [Path(DEMO_OUT), Path(cfg.telemetry.dir)]
     return [f for i, f in enumerate(folders) if f not in folders[:i]]

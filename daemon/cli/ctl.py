@@ -1,4 +1,4 @@
-"""`standup ctl`: a Zenoh client of a running daemon (daemon/REMOTE.md has the key space).
+"""`standup ctl`: a Zenoh client of a running daemon (daemon/remote/REMOTE.md has the key space).
 
 Output is for people by default and JSON with --json (one object per reply, one per line for
 `watch`). Exit codes: 0 the daemon said ok, 1 it refused (the error is printed), 3 no reply
@@ -67,7 +67,7 @@ def parse_sequence(text: str) -> list[list[float]]:
 
 
 def default_sequence() -> list[list[float]]:
-    from standup.daemon.controllers import DEFAULT_SEQUENCE_DEG
+    from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG
     return [list(p) for p in DEFAULT_SEQUENCE_DEG]
 
 
@@ -192,7 +192,7 @@ def watch(session: zenoh.Session, args: argparse.Namespace) -> int:
 
 def main(args: argparse.Namespace) -> int:
     if not args.connect or not args.robot_id:
-        from standup.daemon.config import load_daemon_config
+        from standup.daemon.runtime.config import load_daemon_config
         cfg, _ = load_daemon_config(args.config)
         args.robot_id = args.robot_id or cfg.robot_id
         args.connect = args.connect or [f"tcp/127.0.0.1:{cfg.zenoh.port or 7447}"]

@@ -7,7 +7,7 @@ before back and, unless the daemon tripped, returns to ARMED.
 
 Two sessions implement the `Session` protocol: `PostureTrial`, a posture sequence held by the
 PD servo (the servo part of eq. 3.18), a single trial that ends when the last sub-goal has been
-held for `final_time` seconds; and `daemon.session.LearningSession` (sec. 3.4: trials of the
+held for `final_time` seconds; and `daemon.sessions.session.LearningSession` (sec. 3.4: trials of the
 hierarchical learner on the robot, RESETTING between them). A session names the controller and
 the state (RUNNING or RESETTING) it wants; the runner switches to them between two ticks.
 
@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
-from standup.daemon.controllers import Controller, PostureSequence
-from standup.daemon.loop import RequestError, Spine, TickSnapshot
-from standup.daemon.states import State
+from standup.daemon.controllers.base import Controller, PostureSequence
+from standup.daemon.runtime.loop import RequestError, Spine, TickSnapshot
+from standup.daemon.runtime.states import State
 
 log = logging.getLogger("standup.daemon")
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from standup.config import default_path
 from standup.config.loader import bounded, choice, load_toml
-from standup.daemon import realtime
-from standup.daemon.realtime import RealtimeConfig
+from standup.daemon.runtime import realtime
+from standup.daemon.runtime.realtime import RealtimeConfig
 from standup.drivers.bus import BusConfig
 from standup.sim_bus.config import load_robot_config
 from standup.sim_bus.mujoco_physics import MujocoConfig

@@ -8,7 +8,7 @@ key of several comma-separated dotted keys sets them all to one value (sigma1 an
 noise together). config/sweep-route-sigma.toml is an example.
 
 Every (point, seed) is one `standup train` seed (traincmd.run_seed) in OUT/point_<i>/seed_<s>/,
-run by daemon.pool in local processes or as Ray tasks, so a sweep resumes as training does:
+run by daemon.training.pool in local processes or as Ray tasks, so a sweep resumes as training does:
 started again with the same OUT, finished seeds are read back and the others resume from their
 checkpoints; OUT/sweep.json holds the points, and an OUT of another sweep is refused.
 
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from standup.config.loader import ConfigError, bounded, choice, from_dict, read_toml
-from standup.daemon import traincmd
-from standup.daemon.progress import ordinal
+from standup.daemon.training import train as traincmd
+from standup.daemon.training.progress import ordinal
 from standup.learning.weights import write_atomic
 
 #: Measures of a point, from its seeds' trial records; the sweep's `measure` is plotted and ranks

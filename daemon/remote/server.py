@@ -1,9 +1,9 @@
 """The daemon's remote interface over Zenoh: commands, status, state, trials, faults, log.
 
-Key space under `standup/<robot_id>/` (daemon/REMOTE.md has every payload):
+Key space under `standup/<robot_id>/` (daemon/remote/REMOTE.md has every payload):
 
     status          queryable  the daemon's status                           -> {"ok": true, "status": {...}}
-    schema          queryable  the commands' JSON Schema (daemon/commands.schema.json)
+    schema          queryable  the commands' JSON Schema (daemon/remote/commands.schema.json)
     cmd/<name>      queryable  start stop arm disarm estop reset controller load save params
     state           publisher  the last tick's state, `zenoh.state_rate_hz` (SI units)
     trial           publisher  a trial's result when it ends
@@ -12,7 +12,7 @@ Key space under `standup/<robot_id>/` (daemon/REMOTE.md has every payload):
     alive           liveliness token: present while the daemon runs
 
 Threads. The control thread never waits on Zenoh: a command is validated on the Zenoh thread
-that delivers the query (decoded into its type, daemon/commands.py), then submitted to the
+that delivers the query (decoded into its type, daemon/remote/commands.py), then submitted to the
 spine (`Spine.submit`), whose control thread checks the state and applies it at the start of
 the next tick. The query callback returns at once; a small worker pool waits on the Future
 (at most `zenoh.command_timeout`) and replies, so a slow command never holds up Zenoh's
@@ -44,16 +44,16 @@ import msgspec
 import zenoh
 
 from standup.config.loader import ConfigError, from_dict
-from standup.daemon import commands
-from standup.daemon.commands import COMMANDS, MAX_ERROR, CommandError
-from standup.daemon.config import DaemonConfig, ZenohConfig
-from standup.daemon.controllers import Controller, Damping, PDHold, PostureSequence, ZeroTorque
-from standup.daemon.learned import LearnerStore
-from standup.daemon.loop import RequestError, Spine
-from standup.daemon.safety import Safety, SafetyConfig
-from standup.daemon.states import State, Transition, TransitionError
-from standup.daemon.session import LearningSession, prepare_session
-from standup.daemon.trials import PostureTrial, SessionRunner
+from standup.daemon.remote import commands
+from standup.daemon.remote.commands import COMMANDS, MAX_ERROR, CommandError
+from standup.daemon.runtime.config import DaemonConfig, ZenohConfig
+from standup.daemon.controllers.base import Controller, Damping, PDHold, PostureSequence, ZeroTorque
+from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.runtime.loop import RequestError, Spine
+from standup.daemon.runtime.safety import Safety, SafetyConfig
+from standup.daemon.runtime.states import State, Transition, TransitionError
+from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.sessions.trials import PostureTrial, SessionRunner
 from standup.learning.hierarchy import agent_state
 from standup.learning.weights import state_checksum
 
@@ -508,8 +508,8 @@ class Services:
                     raise ConfigError(config_dir / "daemon.toml", "learning.weights", str(e)) from None
             if cfg.telemetry.enabled:
                 # The Rerun writer starts here too, so that a viewer port in use stops start-up.
-                from standup.daemon.telemetry import Telemetry
-                from standup.daemon.telemetry_writer import TelemetryError
+                from standup.daemon.telemetry.publish import Telemetry
+                from standup.daemon.telemetry.writer import TelemetryError
                 try:
                     self.telemetry = Telemetry(cfg.telemetry, cfg.robot_id, telemetry_path, urdf=self.learner.urdf)
                 except TelemetryError as e:

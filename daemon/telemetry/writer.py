@@ -76,7 +76,7 @@ class WriterProcess:
 
     def __init__(self, sinks: Sinks, scalar_groups: dict[str, list[str]], timeout: float = 60.0) -> None:
         # -P: the daemon's working directory is not put first on the writer's sys.path
-        self.proc = subprocess.Popen([sys.executable, "-P", "-m", "standup.daemon.telemetry_writer"],
+        self.proc = subprocess.Popen([sys.executable, "-P", "-m", "standup.daemon.telemetry.writer"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self.error: str | None = None
         self._lock = threading.Lock()        # close() may come from another thread than send()
@@ -173,7 +173,7 @@ class _Writer:
         import numpy as np
         import rerun as rr
 
-        from standup.daemon.recording import Recorder, blueprint
+        from standup.daemon.telemetry.recording import Recorder, blueprint
         from standup.drivers.kinematics import Kinematics
         self.np, self.rr = np, rr
         self.kin = Kinematics(sinks.urdf)

@@ -11,7 +11,7 @@ with the same OUT resumes each seed from its checkpoint, losing only the trials 
 OUT/summary.json and OUT/learning_curve.png (Fig. 3.5: head-height index per trial, sub-goals
 per 50 trials, a circle at each run's 10th stand-up) are written at the end.
 
-Seeds run in local processes, or as Ray tasks (`--ray`, daemon.pool). On Ray every seed writes
+Seeds run in local processes, or as Ray tasks (`--ray`, daemon.training.pool). On Ray every seed writes
 its files itself, under OUT as the driver names it: OUT must be a path every node of the cluster
 sees the same (a shared file system; on one machine it is). Nothing is pulled back, so a seed
 whose worker or node dies resumes from the checkpoint it last wrote there, wherever Ray runs it
@@ -37,8 +37,8 @@ import numpy as np
 
 from standup.config import default_path
 from standup.config.loader import ConfigError, bounded, choice, from_dict, read_toml
-from standup.daemon import pool
-from standup.daemon.progress import Progress, standups
+from standup.daemon.training import pool
+from standup.daemon.training.progress import Progress, standups
 from standup.learning import weights
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord, with_learning_params
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
@@ -209,7 +209,7 @@ def _robot_files(job: SeedJob) -> tuple[Path, Path]:
 def run_seed(job: SeedJob, report: pool.Report | None = None) -> dict[str, Any]:
     """Train one seed (resuming from its checkpoint if there is one); returns its summary.
     `report` gets {"event": "start", ...} (where it starts from), {"event": "trial", ...} after
-    every trial and {"event": "end", ...} (daemon.progress reads them)."""
+    every trial and {"event": "end", ...} (daemon.training.progress reads them)."""
     from standup.sim_bus.config import load_robot_config
     from standup.sim_bus.learning_env import SimLearningEnv
 
@@ -382,7 +382,7 @@ def main(args) -> int:
 
 def train_jobs(jobs: dict[Hashable, SeedJob], labels: dict[Hashable, str], workers: int | None,
                ray: str | None = None, stream: TextIO | None = None) -> dict[Hashable, dict[str, Any]]:
-    """Run seed jobs (daemon.pool: local processes, or Ray tasks when `ray` is an address) with
+    """Run seed jobs (daemon.training.pool: local processes, or Ray tasks when `ray` is an address) with
     progress on `stream`; {key: the seed's summary}. Each writes its files under its job's OUT,
     which must exist (with RUN_FILE in it) before."""
     target = next(iter(jobs.values())).config.target

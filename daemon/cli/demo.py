@@ -9,7 +9,7 @@ the trials, the Rerun recording and the session directory. Ctrl-C (SIGINT) or SI
 it cleanly: the trial in progress is cut short, zero torque, final checkpoint, the table of the
 trials so far, exit 0.
 
-Files under --out (default runs/demo/): standup-<time>.rrd, sessions/<time>/ (daemon/session.py),
+Files under --out (default runs/demo/): standup-<time>.rrd, sessions/<time>/ (daemon/sessions/session.py),
 demo.json (what the run did: trials, stand-ups, turn-overs, how it ended). `--resume` continues
 the newest session under --out from its last checkpoint.
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from standup.config import default_path
-from standup.daemon.states import State
+from standup.daemon.runtime.states import State
 
 DEMO_WEIGHTS = "demo-weights.npz"
 # The demo's exploration noise: sec. 3.4's final sigma2 from the first trial (`--schedule demo`).
@@ -46,8 +46,8 @@ def configure(args) -> tuple[Any, Any, Any]:
     Zenoh (a daemon already serving the port would clash), armed at start, the learner
     loaded, files under --out, the noise schedule of --schedule. Raises ConfigError (file and
     key) before anything runs."""
-    from standup.daemon import main as dmain
-    from standup.daemon import simcmd
+    from standup.daemon.runtime import service as dmain
+    from standup.daemon.cli import sim as simcmd
 
     sim, bus = simcmd.load_sim_config(args.sim_config, "loopback", f"standup-demo-{os.getpid()}", "lockstep")
     prep = dmain.prepare(args.config, bus=bus, timing=args.timing)
@@ -120,7 +120,7 @@ class DemoSession:
         self.t_wall = time.monotonic()
 
     def _session(self, prepared):
-        from standup.daemon.session import LearningSession
+        from standup.daemon.sessions.session import LearningSession
         tel = self.services.telemetry
         return LearningSession(prepared, self.services.learner, self.cfg.learning,
                                recording=tel.path if tel is not None else None)
@@ -159,7 +159,7 @@ class DemoSession:
     def _turn_over(self) -> None:
         """Off the control thread: the rig puts the robot back, the session is resumed from its
         checkpoint and started on the control thread. Any failure ends the demo, saying why."""
-        from standup.daemon.session import prepare_session
+        from standup.daemon.sessions.session import prepare_session
         try:
             old = self.session
             if old.writer is not None and not old.writer.join(timeout=60.0):
@@ -213,10 +213,10 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(args) -> int:
-    from standup.daemon import main as dmain
+    from standup.daemon.runtime import service as dmain
     from standup.daemon.cli import _logging
-    from standup.daemon.remote import Services
-    from standup.daemon.session import prepare_session
+    from standup.daemon.remote.server import Services
+    from standup.daemon.sessions.session import prepare_session
     from standup.drivers.bus import open_bus
     from standup.learning.weights import write_atomic
     from standup.sim_bus.nodes import SimNodes

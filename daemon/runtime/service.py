@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from standup.config.loader import ConfigError
-from standup.daemon import realtime
-from standup.daemon.config import DaemonConfig, load_daemon_config
-from standup.daemon.loop import Spine, initial_controller
-from standup.daemon.safety import Safety
-from standup.daemon.sdnotify import Notifier
+from standup.daemon.runtime import realtime
+from standup.daemon.runtime.config import DaemonConfig, load_daemon_config
+from standup.daemon.runtime.loop import Spine, initial_controller
+from standup.daemon.runtime.safety import Safety
+from standup.daemon.runtime.sdnotify import Notifier
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, LocalRobot, RobotInterface
 from standup.model.robot import load_robot_model
@@ -53,7 +53,7 @@ def _replace(obj, **changes):
 
 
 def apply_realtime(cfg: DaemonConfig) -> list[str]:
-    """daemon.toml's [realtime] for the calling thread (daemon.realtime.apply)."""
+    """daemon.toml's [realtime] for the calling thread (daemon.runtime.realtime.apply)."""
     return realtime.apply(cfg.realtime)
 
 

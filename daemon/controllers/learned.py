@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
+from standup.daemon.controllers.base import SERVO_B, SERVO_K, Controller
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
 from standup.learning.episode import ServoCommand
@@ -113,7 +113,7 @@ class LearnerStore:
         self.controller: LearnedController | None = None
         self.source: str | None = None
         self.header: dict | None = None          # the loaded file's header (fingerprints, checksum)
-        self.session: str | None = None          # a learning session using the learner (daemon/session.py)
+        self.session: str | None = None          # a learning session using the learner (daemon/sessions/session.py)
 
     def in_use(self, active: Controller) -> bool:
         """The learner drives the robot, or a learning session holds it (also while it resets

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from standup.config import default_path
 from standup.config.loader import bounded, choice, load_toml
-from standup.daemon.realtime import RealtimeConfig
-from standup.daemon.safety import SafetyConfig
+from standup.daemon.runtime.realtime import RealtimeConfig
+from standup.daemon.runtime.safety import SafetyConfig
 from standup.drivers.bus import BusConfig
 
 
@@ -57,7 +57,7 @@ class SystemdConfig:
 
 @dataclass(frozen=True)
 class ZenohConfig:
-    """The remote interface (daemon/remote.py, daemon/REMOTE.md)."""
+    """The remote interface (daemon/remote/server.py, daemon/remote/REMOTE.md)."""
 
     enabled: bool = True
     config: str = "zenoh.json5"                   # Zenoh session config, relative to this file
@@ -68,7 +68,7 @@ class ZenohConfig:
 
 @dataclass(frozen=True)
 class TelemetryConfig:
-    """Rerun recordings and the live viewer (daemon/telemetry.py)."""
+    """Rerun recordings and the live viewer (daemon/telemetry/publish.py)."""
 
     enabled: bool = True
     dir: str = "runs"                             # per-session .rrd files; relative to the working directory
@@ -83,7 +83,7 @@ class TelemetryConfig:
 
 @dataclass(frozen=True)
 class LearningConfig:
-    """Learning sessions on the robot (daemon/session.py): sec. 3.4's parameters applied to the
+    """Learning sessions on the robot (daemon/sessions/session.py): sec. 3.4's parameters applied to the
     loaded learner, the session's files, and the reset between trials."""
 
     weights: str = ""                             # loaded into the learner at start-up (relative: to this file); "": none
@@ -101,7 +101,7 @@ class LearningConfig:
     m1: int = bounded(0, 100_000, default=0)                    # eq. 3.21, trials (sec. 3.4)
     m2: int = bounded(1, 100_000, default=150)
     linear_spread: float = bounded(0.0, 10.0, default=0.0)      # the linear term's exploration on the robot, at most (gain units)
-    guard_window: int = bounded(0, 10_000, default=20)          # daemon/guard.py: rolling stand-up rate over N trials; 0: off
+    guard_window: int = bounded(0, 10_000, default=20)          # daemon/sessions/guard.py: rolling stand-up rate over N trials; 0: off
     guard_margin: float = bounded(0.0, 1.0, default=0.2)        # fall back to the best weights this far below their rate
     guard_shrink: float = bounded(0.0, 1.0, default=0.5)        # the noise's factor at each fallback
     lying_theta_m_deg: float = bounded(10.0, 89.0, default=70.0)   # lying (front) beyond this theta_m

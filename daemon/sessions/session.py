@@ -4,7 +4,7 @@ The session takes the daemon's learner (`LearnerStore`: weights learned in simul
 with cmd/load or from `[learning] weights`), gives it sec. 3.4's learning parameters
 (alpha_c = alpha_a = 0.05; eq. 3.21 with sigma1 = 0.3, sigma2 = 0.05, m1 = 0, m2 = 150, counted
 in this session's trials) and runs trials with the learned controller (eq. 3.18 at 1 ms, the
-agent learning at 10 ms, daemon/learned.py). Between trials the daemon itself brings the robot
+agent learning at 10 ms, daemon/controllers/learned.py). Between trials the daemon itself brings the robot
 back to the start posture (RESETTING, `ResetController`): a real robot has no reset button.
 
     RESETTING (lie down if up, straighten the joints, wait at rest) -> RUNNING (one trial) ->
@@ -21,11 +21,11 @@ Files, one directory per session, `<sessions_dir>/<UTC time>/`:
                        "aborted" and the reason
     checkpoint-NNNNNN.npz  the learner after trial NNNNNN (learning.weights, atomic), every
                        `checkpoint_every` trials and at the end; the newest `keep_checkpoints`
-    best.npz           the best weights the session's guard has seen (daemon/guard.py), when
+    best.npz           the best weights the session's guard has seen (daemon/sessions/guard.py), when
                        they are not the ones it started from; rows carry the guard's decisions
                        ("guard": start rate, best, fallback; summary.json's end: end on best)
     summary.json       at the end of each run: counts, stand-ups, how it ended, recordings
-The .rrd: the daemon writes one recording per run (daemon/telemetry.py); a session does not
+The .rrd: the daemon writes one recording per run (daemon/telemetry/publish.py); a session does not
 write a second one (that would double the telemetry's work on the robot's computer) but
 references the run's file and its tick range (session.json, summary.json, each row's ticks).
 
@@ -61,12 +61,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from standup.daemon.config import LearningConfig
-from standup.daemon.controllers import SERVO_B, SERVO_K, Controller
-from standup.daemon.guard import SessionGuard
-from standup.daemon.learned import LearnedController, LearnerStore
-from standup.daemon.loop import RequestError, TickSnapshot
-from standup.daemon.states import State
+from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.controllers.base import SERVO_B, SERVO_K, Controller
+from standup.daemon.sessions.guard import SessionGuard
+from standup.daemon.controllers.learned import LearnedController, LearnerStore
+from standup.daemon.runtime.loop import RequestError, TickSnapshot
+from standup.daemon.runtime.states import State
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import agent_state, with_learning_params

@@ -5,7 +5,7 @@ controller's per-tick fields and appends one tuple to a bounded deque, or counts
 the deque is full: a full queue drops telemetry, never a control tick (docs/DESIGN.md). A telemetry
 thread drains the deque, packs each row into a tuple of floats and sends them in batches, by
 size (`batch` rows) or age (`flush_period`), down a pipe to the Rerun writer, a process of its
-own (daemon/telemetry_writer.py). The writer moves the robot's URDF to each row's posture and
+own (daemon/telemetry/writer.py). The writer moves the robot's URDF to each row's posture and
 sends one `send_columns` per entity per batch (a per-tick `rr.log` costs 250-320 us, a batched
 call about 250 us whatever its size), under its own interpreter lock rather than the loop's.
 
@@ -22,7 +22,7 @@ Rows are taken every `[telemetry] every`-th tick (default 10: 100 Hz, the learni
   it provides them. Nothing is logged for a field no controller provides.
 Rows before the estimate is valid (INIT) are skipped. State transitions are text events
 (events/state); a session's trial results are trials/... entities at the tick each was
-published (daemon/recording.py: `Recorder.trial`).
+published (daemon/telemetry/recording.py: `Recorder.trial`).
 
 If the writer dies, the loop goes on: the rows from then on are counted as lost, and the
 status reply says why.
@@ -42,11 +42,11 @@ from pathlib import Path
 from typing import Any
 
 from standup.config import default_path
-from standup.daemon.config import TelemetryConfig
-from standup.daemon.controllers import Controller, PDHold, PostureSequence
-from standup.daemon.loop import Spine, TickSnapshot
-from standup.daemon.states import Transition
-from standup.daemon.telemetry_writer import Sinks, WriterProcess
+from standup.daemon.runtime.config import TelemetryConfig
+from standup.daemon.controllers.base import Controller, PDHold, PostureSequence
+from standup.daemon.runtime.loop import Spine, TickSnapshot
+from standup.daemon.runtime.states import Transition
+from standup.daemon.telemetry.writer import Sinks, WriterProcess
 
 log = logging.getLogger("standup.daemon")
 

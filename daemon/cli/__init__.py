@@ -7,7 +7,7 @@ import os
 import sys
 
 from standup.config.loader import ConfigError
-from standup.daemon import view          # the standard library only: no cost to the other commands
+from standup.daemon.cli import view          # the standard library only: no cost to the other commands
 
 
 def _count(lo: int):
@@ -62,7 +62,7 @@ def _demo(sub: argparse._SubParsersAction) -> None:
                                         "(default: the bundled one)")
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import demo
+        from standup.daemon.cli import demo
         return demo.main(args)
 
     p.set_defaults(func=run)
@@ -83,7 +83,7 @@ def _daemon(sub: argparse._SubParsersAction) -> None:
     _bus_flags(p)
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import main as dmain
+        from standup.daemon.runtime import service as dmain
         bus = _bus_override(args)
         prep = dmain.prepare(args.config, bus=bus, timing=args.timing)
         _logging()
@@ -101,7 +101,7 @@ def _sim(sub: argparse._SubParsersAction) -> None:
     _bus_flags(p)
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import simcmd
+        from standup.daemon.cli import sim as simcmd
         return simcmd.main(args)
 
     p.set_defaults(func=run)
@@ -117,8 +117,8 @@ def _run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timing", choices=("realtime", "lockstep"), help="override the daemon's timing")
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import main as dmain
-        from standup.daemon import simcmd
+        from standup.daemon.runtime import service as dmain
+        from standup.daemon.cli import sim as simcmd
         from standup.drivers.bus import open_bus
         from standup.sim_bus.nodes import SimNodes
 
@@ -141,7 +141,7 @@ def _next_steps(spine, flags: str) -> None:
     """Say, once, what a person does next with a daemon that is up: it waits in IDLE (or ARMED
     with arm_on_start) for commands that nothing in the terminal asks for. `flags`: what each
     `standup ctl` needs to find this daemon."""
-    from standup.daemon.states import State
+    from standup.daemon.runtime.states import State
 
     def ctl(cmd: str) -> str:
         return f"`standup ctl {cmd}{flags}`"
@@ -159,8 +159,8 @@ def _run_with_services(prep, local=None, when_ready=None) -> int:
     import threading
     import time
 
-    from standup.daemon import main as dmain
-    from standup.daemon.remote import Services
+    from standup.daemon.runtime import service as dmain
+    from standup.daemon.remote.server import Services
     services = Services(prep.cfg, prep.path.parent)
 
     def attach(spine) -> None:
@@ -179,7 +179,7 @@ def _run_with_services(prep, local=None, when_ready=None) -> int:
 
 
 def _ctl(sub: argparse._SubParsersAction) -> None:
-    from standup.daemon import ctl
+    from standup.daemon.cli import ctl
     ctl.add_parser(sub)
 
 
@@ -210,7 +210,7 @@ def _train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import traincmd
+        from standup.daemon.training import train as traincmd
         return traincmd.main(args)
 
     p.set_defaults(func=run)
@@ -232,7 +232,7 @@ def _sweep(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon import sweepcmd
+        from standup.daemon.training import sweep as sweepcmd
         return sweepcmd.main(args)
 
     p.set_defaults(func=run)
@@ -241,7 +241,7 @@ def _sweep(sub: argparse._SubParsersAction) -> None:
 def _bus_override(args: argparse.Namespace):
     if args.interface is None and args.channel is None and args.port is None:
         return None
-    from standup.daemon.config import load_daemon_config
+    from standup.daemon.runtime.config import load_daemon_config
     cfg, _ = load_daemon_config(args.config)
     return cfg.bus.override(args.interface, args.channel, args.port)
 
