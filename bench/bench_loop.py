@@ -41,15 +41,14 @@ from pathlib import Path
 
 import can
 import numpy as np
-
 from standup.config import default_path
+from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG, PostureSequence
 from standup.daemon.runtime import service as dmain
 from standup.daemon.runtime.clock import RealTimeClock, TimingStats
 from standup.daemon.runtime.config import ControllerConfig
-from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG, PostureSequence
 from standup.drivers.bus import BusConfig, open_bus
-from standup.learning.weights import write_atomic
 from standup.drivers.estimator import DirtyDerivative, StateEstimator
+from standup.learning.weights import write_atomic
 from standup.sim_bus.nodes import NodesConfig, SimNodes
 from standup.sim_bus.robot import SimRobot
 

@@ -26,11 +26,10 @@ from pathlib import Path
 
 import can
 import numpy as np
-
 from standup.config import default_path
+from standup.daemon.remote.server import Services
 from standup.daemon.runtime.config import DaemonConfig, LoopConfig, TelemetryConfig, ZenohConfig
 from standup.daemon.runtime.loop import Spine
-from standup.daemon.remote.server import Services
 from standup.daemon.runtime.safety import SafetyConfig
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.listener import CommandLog

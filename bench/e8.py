@@ -29,9 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
-from standup.learning.robust import (ActorDisturberCritic, ValueGradientRRL, linear_pendulum, riccati,
-                                     run_trials, saddle_gains)
+from standup.learning.robust import ActorDisturberCritic, ValueGradientRRL, linear_pendulum, riccati, run_trials, saddle_gains
 
 HERE = Path(__file__).parent
 P0 = np.array([[100.0, 20.0], [20.0, 5.0]])

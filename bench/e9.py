@@ -33,12 +33,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
 from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.ingnet import INGnetParams
 from standup.learning.pendulum import Pendulum, PendulumParams
-from standup.learning.robust_pendulum import (RobustSwingUpParams, RobustValueGradient, mass_scan,
-                                              run_robust_trial, swings_up)
+from standup.learning.robust_pendulum import RobustSwingUpParams, RobustValueGradient, mass_scan, run_robust_trial, swings_up
 
 HERE = Path(__file__).parent
 RUNS = HERE / "runs" / "E9"

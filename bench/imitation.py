@@ -18,7 +18,6 @@ import math
 import sys
 from pathlib import Path
 
-
 from standup.config import default_path
 from standup.daemon.training.train import load_train_config
 from standup.learning import imitation

@@ -31,13 +31,27 @@ from dataclasses import asdict, dataclass
 from typing import Protocol as TypingProtocol
 
 import can
-
 from standup.drivers.bus import BusPort
-from standup.drivers.protocol import (COUNTER_MODULO, HEARTBEAT_IDS, SYNC_MODULO, BadFrame, CounterCheck,
-                                      CounterSource, DriverFault, DriverStatusFrame,
-                                      EncoderFrame, FrameFault, FrameId, Heartbeat,
-                                      InclinometerFrame, NmtState, Node, Protocol, Sync,
-                                      TorqueCommand)
+from standup.drivers.protocol import (
+    COUNTER_MODULO,
+    HEARTBEAT_IDS,
+    SYNC_MODULO,
+    BadFrame,
+    CounterCheck,
+    CounterSource,
+    DriverFault,
+    DriverStatusFrame,
+    EncoderFrame,
+    FrameFault,
+    FrameId,
+    Heartbeat,
+    InclinometerFrame,
+    NmtState,
+    Node,
+    Protocol,
+    Sync,
+    TorqueCommand,
+)
 
 TWO_PI = 2.0 * math.pi
 #: Ticks within which a second bus conflict is taken as evidence (RobotInterface.tick).

@@ -10,7 +10,6 @@ import time
 from typing import NamedTuple
 
 import can
-
 from standup.drivers.protocol import BadFrame, FrameId, Protocol
 
 

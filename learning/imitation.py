@@ -39,7 +39,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-
 from standup.learning.qlambda import Grid
 
 FloatArray = NDArray[np.float64]

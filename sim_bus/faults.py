@@ -22,7 +22,6 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 import can
-
 from standup.config.loader import bounded
 from standup.drivers.protocol import DEG, CounterSource, EncoderFrame, InclinometerFrame
 

@@ -32,13 +32,27 @@ from typing import Any
 
 import can
 import numpy as np
-
 from standup.config.loader import bounded, choice
 from standup.drivers.bus import BusConfig, BusPort, open_bus
-from standup.drivers.protocol import (DEG, HEARTBEAT_IDS, SYNC_MODULO, BadFrame, CounterCheck,
-                                      CounterSource, DriverFault, DriverStatusFrame,
-                                      EncoderFrame, FrameFault, FrameId, Heartbeat,
-                                      InclinometerFrame, NmtState, Node, Protocol, Sync)
+from standup.drivers.protocol import (
+    DEG,
+    HEARTBEAT_IDS,
+    SYNC_MODULO,
+    BadFrame,
+    CounterCheck,
+    CounterSource,
+    DriverFault,
+    DriverStatusFrame,
+    EncoderFrame,
+    FrameFault,
+    FrameId,
+    Heartbeat,
+    InclinometerFrame,
+    NmtState,
+    Node,
+    Protocol,
+    Sync,
+)
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.faults import DeviceFaults, FaultInjector, FaultKind
 from standup.sim_bus.robot import GroundTruth, SimRobot

@@ -7,11 +7,11 @@ import shutil
 from pathlib import Path
 
 import pytest
-
 from standup.config import default_path
 from standup.sim_bus import planar  # noqa: F401  (compiles the physics step once, before any
-                                    # test starts a process that would otherwise compile it
-                                    # within its start-up timeout)
+
+# test starts a process that would otherwise compile it
+# within its start-up timeout)
 from standup.sim_bus.config import load_robot_config
 
 

@@ -7,7 +7,7 @@ import os
 import sys
 
 from standup.config.loader import ConfigError
-from standup.daemon.cli import view          # the standard library only: no cost to the other commands
+from standup.daemon.cli import view  # the standard library only: no cost to the other commands
 
 
 def _count(lo: int):
@@ -117,8 +117,8 @@ def _run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timing", choices=("realtime", "lockstep"), help="override the daemon's timing")
 
     def run(args: argparse.Namespace) -> int:
-        from standup.daemon.runtime import service as dmain
         from standup.daemon.cli import sim as simcmd
+        from standup.daemon.runtime import service as dmain
         from standup.drivers.bus import open_bus
         from standup.sim_bus.nodes import SimNodes
 
@@ -159,8 +159,8 @@ def _run_with_services(prep, local=None, when_ready=None) -> int:
     import threading
     import time
 
-    from standup.daemon.runtime import service as dmain
     from standup.daemon.remote.server import Services
+    from standup.daemon.runtime import service as dmain
     services = Services(prep.cfg, prep.path.parent)
 
     def attach(spine) -> None:

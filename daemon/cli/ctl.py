@@ -29,7 +29,7 @@ class NoReply(RuntimeError):
 def client_config(connect: list[str], zenoh_config: str | None = None, user: str | None = None,
                   password: str | None = None) -> zenoh.Config:
     """A Zenoh client session config: connect to the daemon's endpoints, no scouting."""
-    import zenoh   # here, not at the top: `standup --help` and the other commands need no Zenoh
+    import zenoh  # here, not at the top: `standup --help` and the other commands need no Zenoh
     conf = zenoh.Config.from_file(zenoh_config) if zenoh_config else zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("scouting/multicast/enabled", "false")

@@ -46,8 +46,8 @@ def configure(args) -> tuple[Any, Any, Any]:
     Zenoh (a daemon already serving the port would clash), armed at start, the learner
     loaded, files under --out, the noise schedule of --schedule. Raises ConfigError (file and
     key) before anything runs."""
-    from standup.daemon.runtime import service as dmain
     from standup.daemon.cli import sim as simcmd
+    from standup.daemon.runtime import service as dmain
 
     sim, bus = simcmd.load_sim_config(args.sim_config, "loopback", f"standup-demo-{os.getpid()}", "lockstep")
     prep = dmain.prepare(args.config, bus=bus, timing=args.timing)
@@ -213,9 +213,9 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(args) -> int:
-    from standup.daemon.runtime import service as dmain
     from standup.daemon.cli import _logging
     from standup.daemon.remote.server import Services
+    from standup.daemon.runtime import service as dmain
     from standup.daemon.sessions.session import prepare_session
     from standup.drivers.bus import open_bus
     from standup.learning.weights import write_atomic

@@ -42,13 +42,12 @@ from typing import Any, Callable
 
 import msgspec
 import zenoh
-
 from standup.config.loader import ConfigError, from_dict
+from standup.daemon.controllers.base import Controller, Damping, PDHold, PostureSequence, ZeroTorque
+from standup.daemon.controllers.learned import LearnerStore
 from standup.daemon.remote import commands
 from standup.daemon.remote.commands import COMMANDS, MAX_ERROR, CommandError
 from standup.daemon.runtime.config import DaemonConfig, ZenohConfig
-from standup.daemon.controllers.base import Controller, Damping, PDHold, PostureSequence, ZeroTorque
-from standup.daemon.controllers.learned import LearnerStore
 from standup.daemon.runtime.loop import RequestError, Spine
 from standup.daemon.runtime.safety import Safety, SafetyConfig
 from standup.daemon.runtime.states import State, Transition, TransitionError

@@ -18,9 +18,9 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from standup.daemon.controllers.base import Controller, Damping, PDHold, ZeroTorque
 from standup.daemon.runtime.clock import LockstepClock, RealTimeClock
 from standup.daemon.runtime.config import DaemonConfig
-from standup.daemon.controllers.base import Controller, Damping, PDHold, ZeroTorque
 from standup.daemon.runtime.safety import SafeCommand, Safety
 from standup.daemon.runtime.sdnotify import Notifier, watchdog_period
 from standup.daemon.runtime.states import State, StateMachine, TransitionError

@@ -60,13 +60,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-
-from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.controllers.base import SERVO_B, SERVO_K, Controller
-from standup.daemon.sessions.guard import SessionGuard
 from standup.daemon.controllers.learned import LearnedController, LearnerStore
+from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.loop import RequestError, TickSnapshot
 from standup.daemon.runtime.states import State
+from standup.daemon.sessions.guard import SessionGuard
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import agent_state, with_learning_params

@@ -42,8 +42,8 @@ from pathlib import Path
 from typing import Any
 
 from standup.config import default_path
-from standup.daemon.runtime.config import TelemetryConfig
 from standup.daemon.controllers.base import Controller, PDHold, PostureSequence
+from standup.daemon.runtime.config import TelemetryConfig
 from standup.daemon.runtime.loop import Spine, TickSnapshot
 from standup.daemon.runtime.states import Transition
 from standup.daemon.telemetry.writer import Sinks, WriterProcess

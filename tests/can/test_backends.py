@@ -19,10 +19,9 @@ import time
 
 import can
 import pytest
-
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
-from standup.drivers.protocol import DEG, DriverFault, FrameId, Node, NmtState, TorqueCommand
+from standup.drivers.protocol import DEG, DriverFault, FrameId, NmtState, Node, TorqueCommand
 from standup.sim_bus.nodes import NodesConfig, SimNodes
 from standup.sim_bus.robot import SimRobot
 

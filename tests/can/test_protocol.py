@@ -7,13 +7,27 @@ import random
 
 import can
 import pytest
-
 from standup.config.loader import ConfigError
 from standup.drivers.bus import BusConfig, BusPort, load_bus_config, open_bus
-from standup.drivers.protocol import (DEG, BadFrame, CounterCheck, CounterSource, DriverFault,
-                                      DriverStatusFrame, EncoderFrame, FrameFault, FrameId,
-                                      Heartbeat, InclinometerFrame, NmtState, Node, Protocol,
-                                      Sync, TorqueCommand, crc8)
+from standup.drivers.protocol import (
+    DEG,
+    BadFrame,
+    CounterCheck,
+    CounterSource,
+    DriverFault,
+    DriverStatusFrame,
+    EncoderFrame,
+    FrameFault,
+    FrameId,
+    Heartbeat,
+    InclinometerFrame,
+    NmtState,
+    Node,
+    Protocol,
+    Sync,
+    TorqueCommand,
+    crc8,
+)
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ no udp_multicast bus, a --channel that is no multicast group."""
 from __future__ import annotations
 
 import pytest
-
 from standup.daemon.cli import main
 
 

@@ -8,16 +8,16 @@ import json
 
 import numpy as np
 import pytest
-
 from standup.config import default_path
-from standup.daemon.runtime.config import LearningConfig
-from standup.daemon.sessions.guard import SessionGuard
 from standup.daemon.controllers.learned import LearnerStore
-from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.states import State
+from standup.daemon.sessions.guard import SessionGuard
+from standup.daemon.sessions.session import LearningSession, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.hierarchy import agent_state
 from standup.learning.weights import load_weights, read_weights
+
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 
 

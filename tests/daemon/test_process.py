@@ -24,8 +24,8 @@ from pathlib import Path
 import can
 import pytest
 import rerun as rr
-
 from standup.drivers.listener import CommandLog
+
 from tests.can.conftest import unique_group
 from tests.remote.conftest import free_port
 

@@ -17,16 +17,16 @@ import time
 
 import numpy as np
 import pytest
-
 from standup.config import default_path
-from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.controllers.learned import LearnerStore
-from standup.daemon.sessions.session import LearningSession, ResetController, prepare_session
+from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.states import State
+from standup.daemon.sessions.session import LearningSession, ResetController, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
 from standup.learning.weights import read_weights, save_weights
+
 from tests.daemon.conftest import request, run_ticks
 
 D = math.pi / 180.0

@@ -8,7 +8,6 @@ import json
 from argparse import Namespace
 
 import pytest
-
 from standup.config import default_path
 from standup.daemon.training import sweep as sweepcmd
 

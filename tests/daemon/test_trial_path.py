@@ -11,16 +11,16 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.config import default_path
-from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.controllers.learned import LearnerStore
-from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.states import State
+from standup.daemon.sessions.session import LearningSession, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.trainer import run_trial
 from standup.learning.weights import read_weights
 from standup.sim_bus.learning_env import SimLearningEnv
+
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 
 TRIALS = 10

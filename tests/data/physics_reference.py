@@ -3,7 +3,9 @@
 import json
 import math
 import sys
-from standup.sim_bus.robot import SimRobot, SERVO_K, SERVO_B
+
+from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
+
 r = SimRobot(seed=0)
 ph = r.physics
 out = []

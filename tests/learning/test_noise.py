@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.learning.noise import LowPassNoise, NoiseSchedule, exploration_sigma
 
 

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.learning.qlambda import Grid, QLambda, QLambdaParams, TrialDepthCounter
 
 

@@ -5,10 +5,20 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.learning.actor_critic import h
-from standup.learning.rewards import (SERVO_B, SERVO_K, SubgoalResult, goal_reward, r_main, r_sub, rate_match,
-                                      reward_3_22, servo_joint_torque, stillness, upper_reward)
+from standup.learning.rewards import (
+    SERVO_B,
+    SERVO_K,
+    SubgoalResult,
+    goal_reward,
+    r_main,
+    r_sub,
+    rate_match,
+    reward_3_22,
+    servo_joint_torque,
+    stillness,
+    upper_reward,
+)
 from standup.model.robot import load_robot_model
 
 D = math.pi / 180

@@ -5,10 +5,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from standup.learning.robust import (ActorDisturberCritic, LinearPlant, LinearQuadratic, ValueGradientRRL,
-                                     linear_pendulum, p_matrix, quadratic_features, riccati, riccati_residual,
-                                     run_trials, saddle_gains)
+from standup.learning.robust import (
+    ActorDisturberCritic,
+    LinearPlant,
+    LinearQuadratic,
+    ValueGradientRRL,
+    linear_pendulum,
+    p_matrix,
+    quadratic_features,
+    riccati,
+    riccati_residual,
+    run_trials,
+    saddle_gains,
+)
 
 P0 = np.array([[100.0, 20.0], [20.0, 5.0]])      # a stabilising start: u = -20 x1 - 5 x2
 

@@ -8,12 +8,10 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.ingnet import INGnet, INGnetParams
 from standup.learning.pendulum import Pendulum, PendulumParams
-from standup.learning.robust_pendulum import (RobustSwingUpParams, RobustValueGradient, mass_scan,
-                                              run_robust_trial, swings_up)
+from standup.learning.robust_pendulum import RobustSwingUpParams, RobustValueGradient, mass_scan, run_robust_trial, swings_up
 
 CRITIC = ActorCriticParams(tau=1.0, kappa=0.1, alpha_c=0.05, alpha_a=0.0, dt=0.01, u_max=5.0, v1=0.0, tau_n=1.0)
 NET = INGnetParams(mu=(2.0, 0.8))

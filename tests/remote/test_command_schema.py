@@ -16,7 +16,6 @@ import jsonschema
 import numpy as np
 import pytest
 import zenoh
-
 from standup.config import default_path
 from standup.daemon.remote import commands
 from standup.daemon.runtime.config import LearningConfig

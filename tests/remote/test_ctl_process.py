@@ -14,13 +14,13 @@ import time
 import pytest
 import rerun as rr
 import zenoh
-
 from standup.config import default_path
 from standup.daemon.cli import build_parser
-from standup.daemon.runtime.config import ZenohConfig
 from standup.daemon.cli.ctl import call, client_config
 from standup.daemon.remote.server import Remote, open_session
+from standup.daemon.runtime.config import ZenohConfig
 from standup.daemon.runtime.states import State
+
 from tests.daemon.conftest import run_ticks
 from tests.remote.conftest import STANDUP, free_port
 
@@ -158,8 +158,8 @@ def test_a_start_up_that_fails_at_the_writer_leaves_nothing_behind(tmp_path):
     import dataclasses
 
     from standup.config.loader import ConfigError
-    from standup.daemon.runtime.config import load_daemon_config
     from standup.daemon.remote.server import Services
+    from standup.daemon.runtime.config import load_daemon_config
 
     cfg, path = load_daemon_config(None)
     zport = free_port()

@@ -16,17 +16,17 @@ import time
 import numpy as np
 import pytest
 import rerun as rr
-
 from standup.config import default_path
-from standup.daemon.runtime.config import LearningConfig, TelemetryConfig
 from standup.daemon.controllers.base import PDHold
 from standup.daemon.controllers.learned import LearnerStore
-from standup.daemon.telemetry.recording import ROBOT_FRAME
-from standup.daemon.sessions.session import LearningSession, prepare_session
+from standup.daemon.runtime.config import LearningConfig, TelemetryConfig
 from standup.daemon.runtime.states import State
-from standup.daemon.telemetry.publish import Telemetry
+from standup.daemon.sessions.session import LearningSession, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
+from standup.daemon.telemetry.publish import Telemetry
+from standup.daemon.telemetry.recording import ROBOT_FRAME
 from standup.drivers.kinematics import Kinematics
+
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 from tests.remote.conftest import ctl
 
@@ -298,6 +298,7 @@ def test_the_writer_ends_the_recording_on_a_truncated_message(tmp_path):
     # The daemon killed in the middle of a write: half a message, then the end of input. The rows
     # before it are in a complete file, and the writer exits normally.
     import pickle
+
     from standup.daemon.telemetry.publish import SCALARS
     from standup.daemon.telemetry.writer import ROW, Sinks
     path = tmp_path / "t.rrd"

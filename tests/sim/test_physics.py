@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 
 
@@ -221,7 +220,6 @@ def test_torque_is_saturated(robot_config, engine):
 
 def test_one_kinematics_pass_gives_theta_m_and_heights():
     import pinocchio as pin
-
     from standup.drivers.kinematics import Kinematics
 
     kin = Kinematics()
