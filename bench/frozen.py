@@ -31,8 +31,8 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from demo_runs import ROBOTS as SIM, demo_command, run_demo  # noqa: E402
-
+from demo_runs import ROBOTS as SIM  # noqa: E402
+from demo_runs import demo_command, run_demo  # noqa: E402
 from standup.config import default_path  # noqa: E402
 from standup.learning.weights import read_weights  # noqa: E402
 

@@ -7,11 +7,12 @@
 
 Each run learns on `standup/StandUp-v0` as registered (10-ms steps, eq. 3.22 integrated over
 each step, the fall terminal -15, 10-s episodes, starts drawn by the seed as the daemon's reset
-leaves the robot, observations scaled to order 1: angles in pi rad, rates in 10 rad/s) with the discount of the thesis's tau = 0.5 s (eq. 3.12; gamma = exp(-dt /
-tau) = 0.9802), Stable-Baselines3's default networks and hyperparameters otherwise, one CPU
-thread, until `--minutes` of simulated time have been stepped. Per run: episodes and simulated
-minutes to the first stand-up (the task rules' "stood": upright on the foot for 2 s), stand-ups
-and outcomes in the budget, and the frozen (deterministic) policy's outcomes over 10 episodes
+leaves the robot, observations scaled to order 1: angles in pi rad, rates in 10 rad/s) with
+the discount of the thesis's tau = 0.5 s (eq. 3.12; gamma = exp(-dt / tau) = 0.9802),
+Stable-Baselines3's default networks and hyperparameters otherwise, one CPU thread, until
+`--minutes` of simulated time have been stepped. Per run: episodes and simulated minutes to
+the first stand-up (the task rules' "stood": upright on the foot for 2 s), stand-ups and
+outcomes in the budget, and the frozen (deterministic) policy's outcomes over 10 episodes
 after it. The hierarchy's figures come from bench/results/E7r.json and E6.json (chapter 4's
 learner with and without the teacher's via-points as sub-goals, 10 seeds each); the episode of
 E7r's first stand-up from its per-trial records when `--hierarchy-runs` has them
@@ -31,7 +32,6 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-
 from standup.sim_bus import gym_env
 
 HERE = Path(__file__).resolve().parent

@@ -66,9 +66,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
 from standup.config import default_path
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HRLParams
 from standup.learning.plain import PlainParams
 

@@ -30,7 +30,7 @@ import numpy as np
 HERE = Path(__file__).parent
 
 from standup.config import default_path  # noqa: E402
-from standup.daemon import traincmd  # noqa: E402
+from standup.daemon.training import train as traincmd  # noqa: E402
 from standup.learning.tune import TuneParams, TuneState, tune, widen  # noqa: E402
 from standup.learning.weights import load_weights, read_weights, save_weights, write_atomic  # noqa: E402
 from standup.sim_bus.learning_env import SimLearningEnv  # noqa: E402

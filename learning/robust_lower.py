@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .actor_critic import ActorCritic, ActorCriticParams, Action, FloatArray, h
+from .actor_critic import Action, ActorCritic, ActorCriticParams, FloatArray, h
 from .ingnet import INGnet, INGnetParams
 from .noise import LowPassNoise
 

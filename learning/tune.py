@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-
 from standup.learning.hierarchy import HierarchicalAgent, with_learning_params
 
 

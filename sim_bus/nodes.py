@@ -32,13 +32,27 @@ from typing import Any
 
 import can
 import numpy as np
-
 from standup.config.loader import bounded, choice
 from standup.drivers.bus import BusConfig, BusPort, open_bus
-from standup.drivers.protocol import (DEG, HEARTBEAT_IDS, SYNC_MODULO, BadFrame, CounterCheck,
-                                      CounterSource, DriverFault, DriverStatusFrame,
-                                      EncoderFrame, FrameFault, FrameId, Heartbeat,
-                                      InclinometerFrame, NmtState, Node, Protocol, Sync)
+from standup.drivers.protocol import (
+    DEG,
+    HEARTBEAT_IDS,
+    SYNC_MODULO,
+    BadFrame,
+    CounterCheck,
+    CounterSource,
+    DriverFault,
+    DriverStatusFrame,
+    EncoderFrame,
+    FrameFault,
+    FrameId,
+    Heartbeat,
+    InclinometerFrame,
+    NmtState,
+    Node,
+    Protocol,
+    Sync,
+)
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.faults import DeviceFaults, FaultInjector, FaultKind
 from standup.sim_bus.robot import GroundTruth, SimRobot
@@ -83,7 +97,7 @@ class SimConfig:
     """What `run_sim` needs: the robot (None: the bundled config/robot.toml), the nodes, the
     test-rig channel (None: no Zenoh channel), and the physics engine ("builtin" or "mujoco",
     with MuJoCo's own settings: `sim_bus.mujoco_physics.MujocoConfig`, None: its defaults), and
-    sim.toml's [realtime] (daemon.realtime.RealtimeConfig; `standup sim` applies it in its own
+    sim.toml's [realtime] (daemon.runtime.realtime.RealtimeConfig; `standup sim` applies it in its own
     process; its gc_freeze is honoured here, None: freeze)."""
 
     robot: RobotConfig | None = None

@@ -12,9 +12,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from standup.config import default_path
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 
 #: (training config, seed, trials): chapter 3's hierarchy on the three-link robot; chapter 4's
 #: route learner on randomised robots, long enough for its final option's first CEM steps.

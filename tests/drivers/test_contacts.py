@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 import pinocchio as pin
-
 from standup.drivers.kinematics import POINTS, Kinematics
 
 

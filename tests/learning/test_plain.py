@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from standup.learning.episode import Observation, TorqueCommand
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.task import Outcome
@@ -93,7 +92,7 @@ def test_hip_range_stop_holds_a_full_push():
 def test_standup_train_runs_the_plain_agent_and_resumes(tmp_path):
     import json
 
-    from standup.daemon import traincmd
+    from standup.daemon.training import train as traincmd
     from standup.learning.weights import WeightsError, load_weights, robot_fingerprint
 
     base, path = traincmd.load_train_config(None)

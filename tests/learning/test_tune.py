@@ -7,9 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from standup.config import default_path
-from standup.daemon import traincmd
+from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.tune import TuneParams, score_trials, tune, widen
 from standup.learning.weights import load_weights, read_weights
@@ -58,7 +57,7 @@ def test_tuning_is_exactly_repeatable_and_keeps_the_agent_s_schedule():
         noise, trials = agent.params.noise, agent.trials
         start = agent.modules[agent.final_cell].ac.linear.copy()
         seen = []
-        state = tune(agent, drawn_env(), agent.final_cell, p, on_generation=lambda s: seen.append(s.generation))
+        state = tune(agent, drawn_env(), agent.final_cell, p, on_generation=lambda s, seen=seen: seen.append(s.generation))
         assert seen == [1, 2] and state.generation == 2 and len(state.history) == 2
         assert agent.params.noise == noise and agent.trials == trials and not agent.frozen
         linear = agent.modules[agent.final_cell].ac.linear
