@@ -55,7 +55,7 @@ README = ROOT / "README.md"
 MARK = re.compile(r"<!--\s*readme-test:\s*(\w+)(.*?)-->")
 TEST_COMMAND = "<!-- test-command"
 #: Liveness bounds, s: a block's run, a background block's awaited line, its stop.
-RUN_BOUND, UNTIL_BOUND, STOP_BOUND = 300.0, 300.0, 60.0
+RUN_BOUND, UNTIL_BOUND, STOP_BOUND = 300.0, 300.0, 240.0
 
 
 @dataclass

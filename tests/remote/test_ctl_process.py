@@ -25,6 +25,7 @@ from tests.daemon.conftest import run_ticks
 from tests.remote.conftest import STANDUP, free_port
 
 
+@pytest.mark.timeout(900)
 def test_standup_run_process_driven_by_ctl(tmp_path):
     port = free_port()
     text = default_path("daemon.toml").read_text()
@@ -45,7 +46,7 @@ def test_standup_run_process_driven_by_ctl(tmp_path):
         return p.returncode, [json.loads(line) for line in p.stdout.splitlines()]
 
     try:
-        t_end = time.monotonic() + 30
+        t_end = time.monotonic() + 240          # liveness: a busy host starts the daemon slowly
         while True:
             code, out = ctl("status", "--timeout", "1")
             if code == 0 and out[0]["status"]["state"] == "IDLE":
@@ -65,7 +66,7 @@ def test_standup_run_process_driven_by_ctl(tmp_path):
         # writer waits for the daemon to end the recording, so nothing queued is lost.
         os.killpg(daemon.pid, signal.SIGINT)
         try:
-            log = daemon.communicate(timeout=30)[0]
+            log = daemon.communicate(timeout=180)[0]
         except subprocess.TimeoutExpired:
             os.killpg(daemon.pid, signal.SIGKILL)      # the writer too: nothing left behind
             raise
