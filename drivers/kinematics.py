@@ -168,6 +168,18 @@ class Kinematics:
         self._above = above
         return theta_m, head, hip_height
 
+    def judged(self, pitch: float, hip: float, knee: float, height: float) -> tuple[
+            tuple[float, float, float], tuple[bool, bool, bool, bool], tuple[bool, bool]]:
+        """(`task_state`, `contacts`, `clear(height)`) of a posture in one call: what the task
+        rules read every tick."""
+        theta_m, head, hip_height, *above = _posture(float(pitch), float(hip), float(knee), self._chain,
+                                                     self._frames)
+        self._above = above
+        h = self.contact_height
+        toe, heel, kn, hp, hd = above
+        return ((theta_m, head, hip_height), (toe <= h or heel <= h, kn <= h, hp <= h, hd <= h),
+                (hp > height, hd > height))
+
     def contacts(self) -> tuple[bool, bool, bool, bool]:
         """(foot, knee, hip, head) touching a flat floor, for the posture `task_state` (or
         `com_offset`, `places`) placed last: no kinematics pass of its own."""

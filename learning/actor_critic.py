@@ -241,7 +241,7 @@ class TDCritic:
         p = self.params
         decay = 1.0 - p.dt / p.kappa
         self._e *= decay
-        self._e += self.net.activations(x) * p.dt
+        self._e += self.net.activations(x, copy=False) * p.dt
         v_next = self.value(x_next) if terminal_value is None else float(terminal_value)
         delta = r - v_next / p.tau + (v_next - self._v_bar) / p.kappa
         self.net.weights[:, 0] += p.alpha_c * delta * self._e
@@ -392,7 +392,7 @@ class ActorCritic:
         delta(t+dt).
         """
         p = self.params
-        b_actor = self.actor.activations(x)
+        b_actor = self.actor.activations(x, copy=False)
         f_net = (action.f - (self.linear + self._explore) @ self.features(x)   # the network's part
                  if self._linear_on else action.f)
         delta = self.critic.update(x, r, x_next, terminal_value)

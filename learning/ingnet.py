@@ -103,10 +103,10 @@ class INGnet:
         self._k0 = np.zeros(capacity)
         self._weights = np.zeros((capacity, n_outputs))
         self._n_units = 0
-        # The last (x, units) evaluated and its log-activations and normalized activations: a
-        # learning step asks for the same x several times (value, traces, output, A.3), and
-        # the basis depends only on x and the units, not on the weights.
-        self._memo: tuple[bytes, int, FloatArray, FloatArray] | None = None
+        # The last (x, units) evaluated, its largest log-activation and its normalized
+        # activations: a learning step asks for the same x several times (value, traces,
+        # output, A.3), and the basis depends only on x and the units, not on the weights.
+        self._memo: tuple[bytes, int, float, FloatArray] | None = None
 
     @classmethod
     def from_arrays(
@@ -148,17 +148,21 @@ class INGnet:
         """Writable view (K, n_outputs) of the live weights w_k."""
         return self._weights[: self._n_units]
 
-    def _basis(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(log a_k(x) of A.2, b_k(x) of A.1), both shape (K,), for K > 0; the arrays are
-        shared with later calls at the same x, so callers must not write to them."""
+    def _basis(self, x: FloatArray) -> tuple[float, FloatArray]:
+        """(max_k log a_k(x) of A.2, b_k(x) of A.1 of shape (K,)), for K > 0; the array is
+        shared with later calls at the same x, so callers must not write to it."""
         key, k = x.tobytes(), self._n_units
         memo = self._memo
         if memo is not None and memo[1] == k and memo[0] == key:
             return memo[2], memo[3]
         log_a = 2.0 * (x @ self._s2c[:, :k]) - (x * x) @ self._s2[:, :k] - self._k0[:k]
-        b = self._normalize(log_a)
-        self._memo = (key, k, log_a, b)
-        return log_a, b
+        # Subtracting the largest log-activation keeps the ratio A.1 exact where every a_k
+        # underflows to 0 (far from all centres), instead of giving 0/0.
+        top = log_a.max()
+        e = np.exp(log_a - top)
+        b = e / e.sum()
+        self._memo = (key, k, top, b)
+        return top, b
 
     def _check_x(self, x: ArrayLike) -> FloatArray:
         xa = np.asarray(x, dtype=np.float64)
@@ -166,26 +170,22 @@ class INGnet:
             raise ValueError(f"INGnet input x: expected shape ({self.n_inputs},), got {xa.shape}")
         return xa
 
-    @staticmethod
-    def _normalize(log_a: FloatArray) -> FloatArray:
-        # Subtracting the largest log-activation keeps the ratio A.1 exact where every a_k
-        # underflows to 0 (far from all centres), instead of giving 0/0.
-        e = np.exp(log_a - log_a.max())
-        return e / e.sum()
-
-    def activations(self, x: ArrayLike) -> FloatArray:
-        """Normalized activations b_k(x) (A.1), shape (K,); they sum to 1 when K > 0."""
+    def activations(self, x: ArrayLike, copy: bool = True) -> FloatArray:
+        """Normalized activations b_k(x) (A.1), shape (K,); they sum to 1 when K > 0. With
+        `copy` False the network's own array, valid until the next call at another x or an
+        allocation, which the caller must not write to (a learner's step reads it once)."""
         xa = self._check_x(x)
         if self._n_units == 0:
             return np.zeros(0)
-        return self._basis(xa)[1].copy()
+        b = self._basis(xa)[1]
+        return b.copy() if copy else b
 
     def max_activation(self, x: ArrayLike) -> float:
         """max_k a_k(x) of the unnormalized Gaussians (A.2), the quantity A.3 compares to a_min."""
         xa = self._check_x(x)
         if self._n_units == 0:
             return 0.0
-        return float(np.exp(min(0.0, self._basis(xa)[0].max())))
+        return float(np.exp(min(0.0, self._basis(xa)[0])))
 
     def output(self, x: ArrayLike) -> FloatArray:
         """y(x) = sum_k w_k b_k(x), shape (n_outputs,); zeros while the network has no unit."""
@@ -233,8 +233,8 @@ class INGnet:
             if error is None:
                 error = float(np.max(np.abs(target)))
         else:
-            log_a, b = self._basis(xa)
-            a_max = float(np.exp(min(0.0, log_a.max())))
+            top, b = self._basis(xa)
+            a_max = float(np.exp(min(0.0, top)))
             if error is None:
                 error = float(np.max(np.abs(b @ self.weights - target)))
         if not (error > self.params.e_max and a_max < self.params.a_min):

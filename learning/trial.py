@@ -44,6 +44,10 @@ class TaskKinematics(Protocol):
     def clear(self, height: float) -> tuple[bool, bool]:
         """(hip, head) more than `height` (m) off the floor, in that posture."""
 
+    def judged(self, pitch: float, hip: float, knee: float, height: float) -> tuple[
+            tuple[float, float, float], tuple[bool, bool, bool, bool], tuple[bool, bool]]:
+        """(task_state, contacts, clear(height)) of a posture in one call."""
+
 
 class TrialStepper:
     """The task rules, the learner's cadence and eq. 3.18's servo for one trial at a time.
@@ -89,10 +93,8 @@ class TrialStepper:
         if self.outcome is not None:
             return None
         self._since += 1
-        kin = self.kin
-        task = kin.task_state(est.pitch, est.hip, est.knee)
-        self.outcome = self.judge.update(t - self._t0, task[0], *kin.contacts(),
-                                         clear=kin.clear(self.judge.rules.lift_height))
+        task, touching, clear = self.kin.judged(est.pitch, est.hip, est.knee, self.judge.rules.lift_height)
+        self.outcome = self.judge.update(t - self._t0, task[0], *touching, clear=clear)
         if self.outcome is None and self._since < self.period:
             return None
         return self._observation(est, t, task)
