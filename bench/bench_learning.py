@@ -4,7 +4,9 @@
 
 `--baseline-rev` first runs the same measurement on an older revision of the package (checked
 out with `git worktree` into a temporary folder and put first on PYTHONPATH), then on this one,
-and reports the ratio: a same-machine, same-load comparison.
+and reports the ratio: a same-machine, same-load comparison. Each block is timed on the wall
+clock and in this process's CPU time: on a shared, busy machine the CPU time is what one core
+gave the run (simulated / CPU s is the figure per core), the wall time what the load let it have.
 
 The hierarchical agent of sec. 3.2 on the offline simulated robot (sim_bus.learning_env, the
 daemon's sensor path), the thesis's parameters (config/train.toml). Early trials are cheap (few
@@ -48,33 +50,37 @@ def main(argv: list[str] | None = None) -> int:
     agent = HierarchicalAgent(cfg.agent, np.random.default_rng(a.seed))
     env = SimLearningEnv(seed=a.seed, velocity_cutoff_hz=cfg.velocity_cutoff_hz)
     blocks = []
-    sim = wall = 0.0
-    t_block, s_block = time.perf_counter(), 0.0
+    sim = wall = cpu = 0.0
+    t_block, c_block, s_block = time.perf_counter(), time.process_time(), 0.0
     for i in range(1, a.trials + 1):
         rec = run_trial(agent, env)
         s_block += rec.duration
         if i % a.block == 0:
-            w = time.perf_counter() - t_block
+            w, c = time.perf_counter() - t_block, time.process_time() - c_block
             units = sum(m.ac.critic.net.n_units + m.ac.actor.n_units for m in agent.modules.values())
             blocks.append({"trials": i, "wall_s": round(w, 2), "simulated_s": round(s_block, 1),
                            "sim_over_wall": round(s_block / w, 1), "wall_s_per_trial": round(w / a.block, 3),
-                           "units": units})
+                           "cpu_s": round(c, 2), "sim_over_cpu": round(s_block / c, 1), "units": units})
             print(blocks[-1], flush=True)
             sim += s_block
             wall += w
-            t_block, s_block = time.perf_counter(), 0.0
-    res = {"experiment": "learning_speed", "target": {"sim_over_wall_per_core": ">= 20"},
+            cpu += c
+            t_block, c_block, s_block = time.perf_counter(), time.process_time(), 0.0
+    res = {"experiment": "learning_speed", "target": {"sim_over_wall_per_core": ">= 50"},
            "trials": a.trials, "seed": a.seed, "blocks": blocks,
            "sim_over_wall": round(sim / wall, 1) if wall else None,
+           "sim_over_cpu": round(sim / cpu, 1) if cpu else None,
            "wall_s_per_1000_trials_extrapolated": round(wall / a.trials * 1000, 0) if wall else None,
            "load_average": os.getloadavg(), "date": dt.date.today().isoformat(),
            "command": "python bench/bench_learning.py " + " ".join(argv if argv is not None else sys.argv[1:])}
     if baseline is not None:
         res["baseline"] = baseline
         res["speed_ratio_vs_baseline"] = round(res["sim_over_wall"] / baseline["sim_over_wall"], 2)
+        res["cpu_speed_ratio_vs_baseline"] = round(res["sim_over_cpu"] / baseline["sim_over_cpu"], 2)
     Path(a.out).write_text(json.dumps(res, indent=1) + "\n")
-    print(json.dumps({k: res[k] for k in ("sim_over_wall", "wall_s_per_1000_trials_extrapolated", "load_average",
-                                          "speed_ratio_vs_baseline") if k in res}))
+    print(json.dumps({k: res[k] for k in ("sim_over_wall", "sim_over_cpu", "wall_s_per_1000_trials_extrapolated",
+                                          "load_average", "speed_ratio_vs_baseline", "cpu_speed_ratio_vs_baseline")
+                      if k in res}))
     return 0
 
 
@@ -105,8 +111,8 @@ def run_baseline(rev: str, trials: int, seed: int, block: int) -> dict:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=True)
     rev_id = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", rev], capture_output=True,
                             text=True, check=True).stdout.strip()
-    return {"rev": rev_id, "sim_over_wall": res["sim_over_wall"], "blocks": res["blocks"],
-            "load_average": res["load_average"]}
+    return {"rev": rev_id, "sim_over_wall": res["sim_over_wall"], "sim_over_cpu": res["sim_over_cpu"],
+            "blocks": res["blocks"], "load_average": res["load_average"]}
 
 
 if __name__ == "__main__":
