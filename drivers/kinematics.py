@@ -9,10 +9,12 @@ point, the parts within `contact_height` of it touching (the real robot has no c
 `task_state`, which the task rules ask for every 1 ms tick, is compiled (`_posture`, numba): the
 same products and sums, in the same order, as Pinocchio's `centerOfMass` (its forward and
 backward passes) and `updateFramePlacements` on this planar chain, so bit for bit the same
-numbers (tests/drivers/test_contacts.py checks them at random postures) at about 1 us a tick
-instead of 17 us of binding calls. Why the same order matters: the stand-up's outcome is chaotic
-in small changes (docs/DESIGN.md), so a last-bit difference in theta_m would change the trial
-records after a few trials.
+numbers (tests/drivers/test_contacts.py checks them at random postures): `judged`, the task
+rules' three questions of a tick, costs 2.0-2.5 us of CPU against 17-18 us through the bindings
+(centerOfMass, updateFramePlacements, five frame reads; measured on a busy core, 2026-12-22).
+Why the same order matters: the stand-up's outcome is chaotic in small changes
+(docs/DESIGN.md), so a last-bit difference in theta_m would change the trial records after a
+few trials.
 """
 
 from __future__ import annotations
