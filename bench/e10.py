@@ -87,6 +87,20 @@ def training_summary(weights: Path) -> dict:
             "stand_ups_last_100": sum(r["outcome"] == "stood" for r in last)}
 
 
+def offline_count(weights: Path, env: str, trials: int) -> int:
+    """Stand-ups of the frozen controller offline (sim_bus.learning_env, the same trial stepper,
+    starts like the daemon's reset, no noise) on the robot `env`: beside the daemon's count,
+    not instead of it. Kept in bench/runs/E10/offline/ per weights file and robot."""
+    sha = hashlib.sha256(weights.read_bytes()).hexdigest()
+    cache = RUNS / "offline" / f"{sha[:16]}-{env}-{trials}.json"
+    if not cache.exists():
+        res = evaluate(weights, trials, 0.0, randomization=Randomization(
+            hip_coulomb=(HIP_COULOMB[env],) * 2, start_jitter_deg=3.0))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps(res | {"weights": str(weights)}) + "\n")
+    return int(json.loads(cache.read_text())["stood"])
+
+
 def plot(ours: dict, path: Path) -> None:
     import matplotlib
 
@@ -135,16 +149,13 @@ def main() -> int:
 
     with ThreadPoolExecutor(a.workers) as pool:          # lockstep runs wait for nothing but the CPU
         counts = dict(zip(jobs, pool.map(judge, jobs)))
+    offline = {v: {env: offline_count(w, env, a.trials) for env in ROBOTS} for v, w in weights.items()}
     if set(a.variants) != set(VARIANTS):
         return 0
     ours: dict = {v: {env: counts[(v, env)][0] for env in ROBOTS} for v in VARIANTS} | {"trials": a.trials}
     if any(counts[j][1] != a.trials for j in jobs):      # runs cut short (--collect): what each did
         ours["trials_done"] = {v: {env: counts[(v, env)][1] for env in ROBOTS} for v in VARIANTS}
-    # The same frozen controllers offline (sim_bus.learning_env, the same trial stepper, starts
-    # like the daemon's reset, no noise): beside the daemon's counts, not instead of them.
-    offline = {v: {env: evaluate(w, a.trials, 0.0, randomization=Randomization(
-        hip_coulomb=(HIP_COULOMB[env],) * 2, start_jitter_deg=3.0))["stood"] for env in ROBOTS}
-        for v, w in weights.items()} | {"trials": a.trials}
+    offline["trials"] = a.trials
     res = {"thesis": THESIS, "ours": ours, "ours_offline": offline,
            "weights": {v: {"path": str(w.relative_to(HERE.parent)), "sha256": hashlib.sha256(w.read_bytes()).hexdigest(),
                            "training": training_summary(w)} for v, w in weights.items()},
