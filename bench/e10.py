@@ -101,24 +101,26 @@ def offline_count(weights: Path, env: str, trials: int) -> int:
     return int(json.loads(cache.read_text())["stood"])
 
 
-def plot(ours: dict, path: Path) -> None:
+def plot(ours: dict, offline: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), sharey=True)
-    for ax, (who, res) in zip(axes, (("thesis (sec. 5.5)", THESIS), ("ours", ours))):
+    panels = (("thesis (sec. 5.5)", THESIS), ("ours, through the daemon", ours), ("ours, offline", offline))
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
+    for ax, (who, res) in zip(axes, panels):
+        done = res.get("trials_done") or {v: dict.fromkeys(ROBOTS, res["trials"]) for v in VARIANTS}
         for i, variant in enumerate(VARIANTS):
-            vals = [100.0 * res[variant][env] / res["trials"] for env in ROBOTS]
+            vals = [100.0 * res[variant][env] / max(done[variant][env], 1) for env in ROBOTS]
             ax.bar([i - 0.18, i + 0.18], vals, width=0.34, color=["tab:blue", "tab:orange"])
-            for x, v in zip((i - 0.18, i + 0.18), vals):
-                ax.text(x, v + 1, f"{v:.0f}", ha="center", fontsize=8)
+            for x, v, env in zip((i - 0.18, i + 0.18), vals, ROBOTS):
+                ax.text(x, v + 1, f"{res[variant][env]}/{done[variant][env]}", ha="center", fontsize=8)
         ax.set_xticks(range(len(VARIANTS)), VARIANTS)
         ax.set_title(who)
         ax.set_ylim(0, 110)
     axes[0].set_ylabel("stand-ups, % of frozen trials")
-    axes[1].legend(handles=[plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:orange")],
+    axes[2].legend(handles=[plt.Rectangle((0, 0), 1, 1, color=c) for c in ("tab:blue", "tab:orange")],
                    labels=["learned robot (hip Coulomb 0.5 N m)", "new robot (3.0 N m)"], fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -165,7 +167,7 @@ def main() -> int:
            "command": ".venv/bin/python bench/e10.py " + " ".join(sys.argv[1:])}
     name = "E10" if a.seed == 0 else f"E10_seed{a.seed}"
     (HERE / "results" / f"{name}.json").write_text(json.dumps(res, indent=1) + "\n")
-    plot(ours, HERE / "results" / f"{name}.png")
+    plot(ours, offline, HERE / "results" / f"{name}.png")
     for v in VARIANTS:
         lost = ours[v]["learned_env"] - ours[v]["new_env"]
         print(f"{v}: {ours[v]['learned_env']} then {ours[v]['new_env']} of {a.trials} "
