@@ -23,8 +23,9 @@ CAN path.
    reset, no noise, robot.toml with the hip's Coulomb friction at 0.5 or 3.0 N m): a second
    count, beside the daemon's.
 
-`--collect` runs nothing through the daemon and counts what its runs did so far (a run cut by
-a deadline counts its finished trials; "trials_done" then says how many each did). Summary
+`--collect` runs nothing and counts what the daemon's runs did so far (a run cut by a deadline
+counts its finished trials; "trials_done" then says how many each did) and the offline counts
+kept; `--offline-only` runs the offline counts alone. Summary
 bench/results/E10.json:
 
     {"thesis": {"plain": {"learned_env": 27, "new_env": 11}, "robust": {...}, "trials": 100},
@@ -87,18 +88,21 @@ def training_summary(weights: Path) -> dict:
             "stand_ups_last_100": sum(r["outcome"] == "stood" for r in last)}
 
 
-def offline_count(weights: Path, env: str, trials: int) -> int:
-    """Stand-ups of the frozen controller offline (sim_bus.learning_env, the same trial stepper,
-    starts like the daemon's reset, no noise) on the robot `env`: beside the daemon's count,
-    not instead of it. Kept in bench/runs/E10/offline/ per weights file and robot."""
-    sha = hashlib.sha256(weights.read_bytes()).hexdigest()
-    cache = RUNS / "offline" / f"{sha[:16]}-{env}-{trials}.json"
-    if not cache.exists():
+def offline_count(weights: Path, env: str, trials: int, compute: bool) -> tuple[int, int]:
+    """(stand-ups, trials) of the frozen controller offline (sim_bus.learning_env, the same
+    trial stepper, starts like the daemon's reset, no noise) on the robot `env`: beside the
+    daemon's count, not instead of it. Kept in bench/runs/E10/offline/ per weights file, robot
+    and number of trials; not `compute`: the largest count kept, (0, 0) if none."""
+    sha = hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
+    cache = RUNS / "offline" / f"{sha}-{env}-{trials}.json"
+    if not cache.exists() and compute:
         res = evaluate(weights, trials, 0.0, randomization=Randomization(
             hip_coulomb=(HIP_COULOMB[env],) * 2, start_jitter_deg=3.0))
         cache.parent.mkdir(parents=True, exist_ok=True)
         cache.write_text(json.dumps(res | {"weights": str(weights)}) + "\n")
-    return int(json.loads(cache.read_text())["stood"])
+    kept = [json.loads(f.read_text()) for f in (RUNS / "offline").glob(f"{sha}-{env}-*.json")]
+    best = max(kept, key=lambda r: r["trials"], default={"stood": 0, "trials": 0})
+    return int(best["stood"]), int(best["trials"])
 
 
 def plot(ours: dict, offline: dict, path: Path) -> None:
@@ -134,7 +138,10 @@ def main() -> int:
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS),
                     help="train and judge these only (the summary needs both: runs are kept for the next call)")
     ap.add_argument("--collect", action="store_true",
-                    help="run nothing through the daemon: count the trials its runs have done so far")
+                    help="run nothing: count the trials the daemon's runs have done so far and the offline counts kept")
+    ap.add_argument("--offline-only", action="store_true",
+                    help="run nothing through the daemon (count its runs so far); the offline counts as usual")
+    ap.add_argument("--offline-trials", type=int, help="offline trials per controller and robot (default: --trials)")
     a = ap.parse_args()
     weights = {v: train(v, a.seed) for v in a.variants}
     jobs = [(v, env) for v in a.variants for env in ROBOTS]
@@ -142,7 +149,7 @@ def main() -> int:
     def judge(job: tuple[str, str]) -> tuple[int, int]:
         v, env = job
         out = RUNS / "frozen" / f"seed_{a.seed}" / f"{v}-{env}"
-        if not a.collect:
+        if not (a.collect or a.offline_only):
             run_one(weights[v], out, a.trials, 0, ROBOTS[env], frozen=True)
         rows = rows_of(out)
         stood = sum(r["outcome"] == "stood" for r in rows)
@@ -151,13 +158,16 @@ def main() -> int:
 
     with ThreadPoolExecutor(a.workers) as pool:          # lockstep runs wait for nothing but the CPU
         counts = dict(zip(jobs, pool.map(judge, jobs)))
-    offline = {v: {env: offline_count(w, env, a.trials) for env in ROBOTS} for v, w in weights.items()}
+    n_off = a.offline_trials or a.trials
+    off = {(v, env): offline_count(w, env, n_off, not a.collect) for v, w in weights.items() for env in ROBOTS}
     if set(a.variants) != set(VARIANTS):
         return 0
     ours: dict = {v: {env: counts[(v, env)][0] for env in ROBOTS} for v in VARIANTS} | {"trials": a.trials}
     if any(counts[j][1] != a.trials for j in jobs):      # runs cut short (--collect): what each did
         ours["trials_done"] = {v: {env: counts[(v, env)][1] for env in ROBOTS} for v in VARIANTS}
-    offline["trials"] = a.trials
+    offline: dict = {v: {env: off[(v, env)][0] for env in ROBOTS} for v in VARIANTS} | {"trials": n_off}
+    if any(off[j][1] != n_off for j in jobs):
+        offline["trials_done"] = {v: {env: off[(v, env)][1] for env in ROBOTS} for v in VARIANTS}
     res = {"thesis": THESIS, "ours": ours, "ours_offline": offline,
            "weights": {v: {"path": str(w.relative_to(HERE.parent)), "sha256": hashlib.sha256(w.read_bytes()).hexdigest(),
                            "training": training_summary(w)} for v, w in weights.items()},
