@@ -1,7 +1,9 @@
 """Sensor models of the simulated robot, each sampled once per tick.
 
-- Joint encoders: an angle in rad becomes an integer count, `round(angle * counts_per_rev / 2 pi)`
-  (quantisation step 2 pi / counts_per_rev, error uniform in +-half a step).
+- Joint encoders: an angle in rad becomes an integer count,
+  `round((angle + zero_offset) * counts_per_rev / 2 pi)` (quantisation step 2 pi / counts_per_rev,
+  error uniform in +-half a step; zero_offset: `[sensors.encoder] zero_offset_deg`, the count a
+  straight joint reports, 0 unless the robot's config sets one).
 - Inclinometer on link3: pitch theta0 and pitch rate, each through a first-order low-pass of
   bandwidth f_c (discretised exactly: y += (1 - exp(-2 pi f_c dt)) (u - y)), plus a constant
   bias and white Gaussian noise of the configured standard deviation.
@@ -54,6 +56,7 @@ class SensorModel:
         self.pitch_bias = math.radians(inc.pitch_bias_deg)
         self.rate_noise = math.radians(inc.rate_noise_deg_s)
         self.rate_bias = math.radians(inc.rate_bias_deg_s)
+        self.hip_offset, self.knee_offset = (math.radians(d) for d in cfg.encoder.zero_offset_deg)
         self._noise: list[float] = []
         self._i = 0
         self._pitch_f: float | None = None
@@ -87,8 +90,8 @@ class SensorModel:
         self._rate_f += self.alpha * (pitch_rate - self._rate_f)
         n1, n2 = self._normal_pair()
         return SensorSample(
-            hip_counts=angle_to_counts(hip, cpr),
-            knee_counts=angle_to_counts(knee, cpr),
+            hip_counts=angle_to_counts(hip + self.hip_offset, cpr),
+            knee_counts=angle_to_counts(knee + self.knee_offset, cpr),
             pitch=self._pitch_f + self.pitch_bias + self.pitch_noise * n1,  # type: ignore[operator]
             pitch_rate=self._rate_f + self.rate_bias + self.rate_noise * n2,
         )
