@@ -12,6 +12,10 @@
   is at the noise floor with a quarter of 40 Hz's delay. A missing sample (a SYNC counter gap)
   widens the difference's time base instead of producing a spike.
 - Pitch theta0 and pitch rate straight from the inclinometer.
+- A robot's calibration (daemon/calibration.py), once set: each encoder's zero offset is
+  subtracted from its angle (theta_j = counts * 2 pi / counts_per_rev - offset_j) and the
+  inclinometer's bias at rest from the pitch (theta0 = reading - bias); the rates are
+  unchanged (a constant offset has no rate).
 """
 
 from __future__ import annotations
@@ -78,6 +82,16 @@ class StateEstimator:
         self.pitch = 0.0
         self.pitch_rate = 0.0
         self.pitch_samples = 0
+        self.hip_offset = self.knee_offset = self.pitch_bias = 0.0
+
+    def calibrate(self, hip_offset: float, knee_offset: float, pitch_bias: float) -> None:
+        """Subtract these (rad) from the hip and knee angles and the pitch from now on (0, 0, 0:
+        uncalibrated). Call it on the thread that feeds the estimator. The last angles move with
+        the offsets, so the change is no step for the rate filters (and the estimate stays valid)."""
+        self.hip.angle_last -= hip_offset - self.hip_offset
+        self.knee.angle_last -= knee_offset - self.knee_offset
+        self.pitch -= pitch_bias - self.pitch_bias
+        self.hip_offset, self.knee_offset, self.pitch_bias = hip_offset, knee_offset, pitch_bias
 
     def reset(self) -> None:
         self.hip.reset()
@@ -88,11 +102,11 @@ class StateEstimator:
              pitch: float | None, pitch_rate: float | None) -> None:
         """One tick's readings; None for a sensor whose frame did not arrive (or was bad)."""
         if hip_counts is not None:
-            self.hip.update(k, hip_counts * self.rad_per_count)
+            self.hip.update(k, hip_counts * self.rad_per_count - self.hip_offset)
         if knee_counts is not None:
-            self.knee.update(k, knee_counts * self.rad_per_count)
+            self.knee.update(k, knee_counts * self.rad_per_count - self.knee_offset)
         if pitch is not None and pitch_rate is not None:
-            self.pitch, self.pitch_rate = pitch, pitch_rate
+            self.pitch, self.pitch_rate = pitch - self.pitch_bias, pitch_rate
             self.pitch_samples += 1
 
     def estimate(self, k: int) -> StateEstimate:
