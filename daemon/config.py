@@ -117,6 +117,22 @@ class LearningConfig:
 
 
 @dataclass(frozen=True)
+class CalibrationConfig:
+    """The robot's calibration (daemon/calibration.py): encoder zero offsets homed against the
+    mechanical stops and the inclinometer's bias at rest, measured by cmd/calibrate, kept in
+    `file` and applied by the estimator from start-up on."""
+
+    file: str = "runs/calibration/{robot_id}.json"              # per robot ({robot_id}: daemon.toml's); relative: to the cwd
+    push_torque: float = bounded(0.5, 10.0, default=4.0)        # N m against each stop (penetration push/k)
+    seek_speed_deg_s: float = bounded(1.0, 90.0, default=20.0)  # joint goal speed towards a stop and back
+    settle_time: float = bounded(0.1, 10.0, default=1.0)        # s at rest before each measurement
+    average_time: float = bounded(0.05, 10.0, default=0.5)      # s each measurement is averaged over
+    timeout: float = bounded(5.0, 600.0, default=120.0)         # s; a calibration taking longer ends, nothing stored
+    max_offset_deg: float = bounded(0.1, 30.0, default=15.0)    # |offset| beyond this: implausible, refused
+    max_bias_deg: float = bounded(0.1, 30.0, default=5.0)       # |pitch bias| beyond this: implausible, refused
+
+
+@dataclass(frozen=True)
 class PlausibilityConfig:
     """What the robot's sensors can physically report (drivers/devices.py): a reading implying
     more is refused and counted, as is a rolling counter that skips more than
@@ -142,6 +158,7 @@ class DaemonConfig:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     learning: LearningConfig = field(default_factory=LearningConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
 
 
 def load_daemon_config(path: str | Path | None = None) -> tuple[DaemonConfig, Path]:

@@ -69,6 +69,8 @@ class Spine:
         self.controller: Controller = initial_controller(cfg)
         self._requests: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
         self.last: TickSnapshot | None = None
+        # `status`'s "calibration" (daemon/calibration.py replaces it whole, never mutates it)
+        self.calibration: dict[str, Any] = {"state": "uncalibrated"}
         # Called with each tick's snapshot at the end of tick(), on the control thread: each
         # must be O(1) and non-blocking (a bounded-queue append), and must not raise.
         self.on_tick: list[Callable[[TickSnapshot], None]] = []
@@ -246,7 +248,8 @@ class Spine:
         snap = self.last
         out: dict[str, Any] = {"state": self.sm.state.value, "fault": self.sm.fault_reason,
                                "controller": self.controller.describe(), "tick": self.k,
-                               "timing": self.clock.summary(), "bus": self.iface.stats().as_dict()}
+                               "timing": self.clock.summary(), "bus": self.iface.stats().as_dict(),
+                               "calibration": self.calibration}
         if snap is not None:
             e = snap.estimate
             out["estimate_deg"] = {"pitch": math.degrees(e.pitch), "hip": math.degrees(e.hip),

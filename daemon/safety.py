@@ -12,7 +12,8 @@ Each tick, in this order:
      id, or spoofing: the bus is not authenticated, and which of the two is true is unknown);
    - a controller output that is not a number while the motors are driven;
    - the e-stop (latched here too, so a command racing it cannot re-enable the motors);
-2. soft joint limits: past `soft_limit`, torque driving the joint further out is removed;
+2. soft joint limits: past `soft_limit`, torque driving the joint further out is removed (while
+   `stop_push` is set, by the calibration homing against the stops: capped at that instead);
 3. saturation at `torque_limit` (u_max, sec. 3.2.3).
 While tripped, or in a state that does not drive the motors, the output is zero torque with the
 enable bit off.
@@ -57,6 +58,7 @@ class Safety:
         self.missing = {"hip encoder": 0, "knee encoder": 0, "inclinometer": 0}
         self._missing_all = dict(self.missing)      # late ticks included
         self.estop_latched = False
+        self.stop_push = 0.0              # N m let through past the soft limit (daemon/calibration.py)
         self.soft_limit_hits = 0
         self.saturations = 0
         self.host_late_ticks = 0          # ticks a missing frame was not counted: the host was late
@@ -143,7 +145,8 @@ class Safety:
         out = []
         for tau, angle in ((tau_hip, r.hip.angle), (tau_knee, r.knee.angle)):
             if (angle > self.soft and tau > 0.0) or (angle < -self.soft and tau < 0.0):
-                tau = 0.0
+                push = self.stop_push
+                tau = (push if tau > 0.0 else -push) if abs(tau) > push else tau
                 self.soft_limit_hits += 1
             if tau > lim or tau < -lim:
                 tau = lim if tau > 0 else -lim
