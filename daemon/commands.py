@@ -230,6 +230,11 @@ COMMANDS: dict[str, Command] = {
                     "`saved`, `trials`", (WeightsFile,)),
     "params": Command("set run-time safety parameters", ANY_RUNNING,
                       "`safety` (all four, as now in force)", (SafetyParams,)),
+    "calibrate": Command("measure the encoders' zero offsets (homing against the stops) and the "
+                         "inclinometer's bias, from lying at rest; stored and applied when plausible",
+                         frozenset({State.ARMED}),
+                         "`state` RUNNING, `run` (its id), `session`; the outcome follows in `status`'s "
+                         "`calibration.last` (`outcome` stored, refused or failed, with `run`)"),
 }
 
 

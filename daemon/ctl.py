@@ -134,12 +134,42 @@ def format_status(s: dict[str, Any]) -> str:
     if "lateness_p99_us" in t:
         lines.append(f"  loop        lateness median {t['lateness_median_us']:.1f} us, p99 {t['lateness_p99_us']:.1f} us, "
                      f"overruns {int(t.get('overruns', 0))}")
+    cal = s.get("calibration")
+    if cal:
+        lines.append(f"  calibration {format_calibration(cal)}")
     tel = s.get("telemetry")
     if tel:
         lines.append(f"  telemetry   {tel.get('path')}  rows {tel.get('recorded')}  dropped {tel.get('dropped')}"
                      + (f"  viewer {tel['viewer']}" if tel.get("viewer") else ""))
     lines.append(f"  trials      {s.get('trials', 0)}")
     return "\n".join(lines)
+
+
+def format_calibration(cal: dict[str, Any]) -> str:
+    """status's "calibration" in one line: what is in force, and the last run's outcome."""
+    text = cal.get("state", "?")
+    if cal.get("state") == "calibrated":
+        text += (f" ({cal.get('time')}): offsets hip {cal['hip_offset_deg']:+.2f} knee {cal['knee_offset_deg']:+.2f} "
+                 f"deg, pitch bias {cal['pitch_bias_deg']:+.2f} deg")
+    last = cal.get("last")
+    if last:
+        text += f"; last run {last.get('run')}: {last.get('outcome')}" + (f" ({last['reason']})" if last.get("reason") else "")
+    return text
+
+
+def await_calibration(session: zenoh.Session, args: argparse.Namespace, run: int) -> dict[str, Any]:
+    """status polled until calibration run `run` has an outcome (stored, refused, failed); its
+    `calibration` then. NoReply if the daemon stops answering, TimeoutError after --wait s."""
+    t_end = time.monotonic() + args.wait
+    while True:
+        cal = call(session, args.robot_id, "status", None, timeout=args.timeout).get("status", {}).get("calibration", {})
+        last = cal.get("last") or {}
+        if last.get("run") == run and last.get("outcome") != "measuring":
+            return cal
+        if time.monotonic() > t_end:
+            raise TimeoutError(f"calibrate: run {run} has no outcome after {args.wait:g} s "
+                               f"(standup ctl status shows it once it has)")
+        time.sleep(0.5)
 
 
 def format_reply(name: str, r: dict[str, Any]) -> str:
@@ -223,7 +253,18 @@ def main(args: argparse.Namespace) -> int:
             else:
                 print(f"standup ctl {name}: {e}", file=sys.stderr)
             return EXIT_NO_REPLY
-        print(json.dumps(reply) if args.json else format_reply(name, reply))
+        print(json.dumps(reply) if args.json else format_reply(name, reply), flush=True)
+        if args.ctl == "calibrate" and reply.get("ok") and args.wait > 0:
+            try:
+                cal = await_calibration(session, args, reply["run"])
+            except (NoReply, TimeoutError) as e:
+                print(json.dumps({"ok": False, "error": str(e), "no_reply": True}) if args.json
+                      else f"standup ctl calibrate: {e}", file=None if args.json else sys.stderr)
+                return EXIT_NO_REPLY
+            stored = cal["last"]["outcome"] == "stored"
+            print(json.dumps({"ok": stored, "calibration": cal}) if args.json
+                  else f"calibration: {format_calibration(cal)}")
+            return EXIT_OK if stored else EXIT_REFUSED
         return EXIT_OK if reply.get("ok") else EXIT_REFUSED
     finally:
         session.close()
@@ -283,6 +324,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--soft-limit-deg", type=float)
     s.add_argument("--hard-limit-deg", type=float)
     s.add_argument("--stale-ticks", type=int)
+    s = add("calibrate", "measure the encoders' zero offsets (homing against the stops) and the inclinometer's "
+                         "bias, from lying at rest (ARMED); stored and applied when plausible")
+    s.add_argument("--wait", type=float, default=120.0,
+                   help="s to wait for the outcome, then print it (0: return once started; default: %(default)s)")
     s = add("watch", "live state in the terminal, updated in place")
     s.add_argument("--count", type=int, help="stop after this many state messages")
     s.add_argument("--duration", type=float, help="stop after this many seconds")

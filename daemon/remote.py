@@ -4,7 +4,7 @@ Key space under `standup/<robot_id>/` (daemon/REMOTE.md has every payload):
 
     status          queryable  the daemon's status                           -> {"ok": true, "status": {...}}
     schema          queryable  the commands' JSON Schema (daemon/commands.schema.json)
-    cmd/<name>      queryable  start stop arm disarm estop reset controller load save params
+    cmd/<name>      queryable  start stop arm disarm estop reset controller load save params calibrate
     state           publisher  the last tick's state, `zenoh.state_rate_hz` (SI units)
     trial           publisher  a trial's result when it ends
     faults          publisher  every transition into FAULT, with its reason
@@ -45,6 +45,7 @@ import zenoh
 
 from standup.config.loader import ConfigError, from_dict
 from standup.daemon import commands
+from standup.daemon.calibration import Calibrator
 from standup.daemon.commands import COMMANDS, MAX_ERROR, CommandError
 from standup.daemon.config import DaemonConfig, ZenohConfig
 from standup.daemon.controllers import Controller, Damping, PDHold, PostureSequence, ZeroTorque
@@ -145,10 +146,12 @@ class Remote:
 
     def __init__(self, spine: Spine, session: zenoh.Session, runner: SessionRunner | None = None,
                  extra_status: Callable[[], dict[str, Any]] | None = None,
-                 learner: LearnerStore | None = None, recording: Path | None = None) -> None:
+                 learner: LearnerStore | None = None, recording: Path | None = None,
+                 calibrator: Calibrator | None = None) -> None:
         """Serve on `session` (open_session); `close()` closes it. `recording`: the run's
-        telemetry .rrd, referenced by learning sessions."""
+        telemetry .rrd, referenced by learning sessions. `calibrator`: cmd/calibrate's."""
         self.learner = learner
+        self.calibrator = calibrator
         self.recording = recording
         cfg: DaemonConfig = spine.cfg
         self.spine = spine
@@ -302,6 +305,10 @@ class Remote:
             else:
                 ctrl = build_controller(params)
             action = lambda: {"controller": (spine.switch(ctrl), ctrl.describe())[1]}
+        elif name == "calibrate":
+            if self.calibrator is None:
+                raise CommandError("calibrate: not available: the daemon has no calibration set up")
+            action = self.calibrator.request
         elif name == "params":
             current = spine.cfg.safety
             merged = {k: getattr(current, k) for k in SAFETY_KEYS}
@@ -498,6 +505,8 @@ class Services:
         self.remote: Remote | None = None
         self.telemetry = None
         try:
+            # the stored calibration is read here: a bad file stops start-up like a bad config
+            self.calibrator = Calibrator(cfg, config_dir)
             self.learner = LearnerStore(config_dir / cfg.robot)
             if cfg.learning.weights:
                 path = Path(cfg.learning.weights).expanduser()
@@ -523,6 +532,7 @@ class Services:
     def attach(self, spine: Spine) -> None:
         self.runner = SessionRunner(spine)
         spine.on_tick.append(self.runner.on_tick)
+        self.calibrator.attach(spine, self.runner)
         if self.telemetry is not None:
             self.telemetry.attach(spine)
             self.runner.listeners.append(self.telemetry.trial)
@@ -530,7 +540,8 @@ class Services:
             self.remote = Remote(spine, self.session, self.runner,
                                  extra_status=self.telemetry.status if self.telemetry else None,
                                  learner=self.learner,
-                                 recording=self.telemetry.path if self.telemetry else None)
+                                 recording=self.telemetry.path if self.telemetry else None,
+                                 calibrator=self.calibrator)
 
     def close(self) -> None:
         """After the loop has stopped: end a learning session (final checkpoint, summary; waits
@@ -543,6 +554,8 @@ class Services:
             if (isinstance(last, LearningSession) and last.writer is not None
                     and not last.writer.join(timeout=60.0)):
                 log.error("learning session: files still being written at exit")
+            if not self.calibrator.join(timeout=10.0):
+                log.error("calibration: still being stored at exit")
         if self.remote is not None:
             self.remote.close()
         elif self.session is not None:

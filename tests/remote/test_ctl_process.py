@@ -101,7 +101,7 @@ def test_a_command_the_control_thread_does_not_take_is_withdrawn(hil):
 
 
 CTL_COMMANDS = ["status", "start", "stop", "arm", "disarm", "estop", "reset", "controller", "load", "save",
-                "params", "watch", "send"]
+                "params", "calibrate", "watch", "send"]
 
 
 @pytest.mark.parametrize("cmd", CTL_COMMANDS)

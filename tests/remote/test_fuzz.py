@@ -24,7 +24,7 @@ KEYS = {"start": ["sequence_deg", "reach_deg", "time_limit", "final_time", "lear
         "stop": [], "arm": [], "disarm": [], "estop": ["reason"], "reset": [],
         "controller": ["name", "b", "hip_deg", "knee_deg", "sequence_deg", "reach_deg", "time_limit"],
         "load": ["name"], "save": ["name"],
-        "params": ["torque_limit", "soft_limit_deg", "hard_limit_deg", "stale_ticks"]}
+        "params": ["torque_limit", "soft_limit_deg", "hard_limit_deg", "stale_ticks"], "calibrate": []}
 assert set(KEYS) == set(COMMANDS)
 
 # wrong for every key that takes them (no value here is in any key's range)
