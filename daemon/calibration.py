@@ -571,8 +571,10 @@ class Calibrator:
         def job() -> None:
             try:
                 cal = compute(m, self.stops, Kinematics(self.urdf), cfg.robot_id, homing.push)
-            except ValueError as e:
-                self.record({"run": run, "outcome": "failed", "reason": str(e)})
+            except Exception as e:          # ValueError: not lying at rest; anything else is a defect
+                log.warning("calibration: the measurement gives no calibration: %s", e,
+                            exc_info=not isinstance(e, ValueError))
+                self.record({"run": run, "outcome": "failed", "reason": f"{type(e).__name__}: {e}"})
                 return
             found = {"hip_offset_deg": cal.hip_offset_deg, "knee_offset_deg": cal.knee_offset_deg,
                      "pitch_bias_deg": cal.pitch_bias_deg}

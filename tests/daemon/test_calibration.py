@@ -113,7 +113,7 @@ def test_calibration_recovers_the_offsets_and_the_bias_through_the_bus(daemon, s
     truth = nodes.robot.truth()
     assert truth.theta_m > 70 * D and max(abs(truth.pitch_rate), abs(truth.hip_rate), abs(truth.knee_rate)) < 0.05
     session = [c for c in commands if c[0] == "calibration"]
-    assert session[-1][1:] == (0.0, 0.0) and max(abs(c[1]) for c in session) <= 4.0 + 1e-9
+    assert session[-1][1:] == (0.0, 0.0) and max(max(abs(c[1]), abs(c[2])) for c in session) <= 4.0 + 1e-9
     assert spine.sm.state is State.ARMED and spine.controller.name == "damping"
     # applied: the estimate is the truth now, within the tolerances (and the noise)
     run_ticks(spine, 300)

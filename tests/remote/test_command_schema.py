@@ -123,6 +123,8 @@ def test_a_client_with_only_the_json_schema_sends_every_command_in_every_form(da
     assert "sequence_deg" in posture and new["learning"] is True and resumed["resume"] == "latest"
 
     assert c.command("arm", payload["arm"][0])["state"] == "ARMED"
+    assert c.command("calibrate", payload["calibrate"][0])["state"] == "RUNNING"    # lying at rest: it starts
+    assert c.command("stop", payload["stop"][0])["state"] == "ARMED"                # and stops, nothing stored
     assert c.command("load", payload["load"][0])["trials"] == 0
     for p in payload["controller"]:                                   # zero, damping, ..., learned
         assert c.command("controller", p)["controller"]["name"] == p["name"]
@@ -141,7 +143,7 @@ def test_a_client_with_only_the_json_schema_sends_every_command_in_every_form(da
     assert c.command("start", resumed)["state"] == "RESETTING"
     assert c.command("stop", payload["stop"][0])["state"] == "ARMED"
     assert c.command("disarm", payload["disarm"][0])["state"] == "IDLE"
-    sent = {"arm", "load", "controller", "save", "params", "start", "estop", "reset", "stop", "disarm"}
+    sent = {"arm", "load", "controller", "save", "params", "start", "estop", "reset", "stop", "disarm", "calibrate"}
     assert sent == set(c.schema["properties"])
 
 
