@@ -91,6 +91,8 @@ def calibrate(spine, runner, cal, watch=None):
     return n, out["run"], cal.last
 
 
+# A run is about 41 simulated s (41,000 lockstep ticks): minutes on a busy machine.
+@pytest.mark.timeout(1800)
 @pytest.mark.parametrize("sim_toml", sorted(OFFSETS))
 def test_calibration_recovers_the_offsets_and_the_bias_through_the_bus(daemon, sim_toml):
     hip_off, knee_off = OFFSETS[sim_toml]
@@ -147,6 +149,7 @@ def test_calibrate_is_refused_unless_armed_and_lying_at_rest(daemon, tmp_path):
     assert spine.status()["calibration"]["state"] == "uncalibrated"
 
 
+@pytest.mark.timeout(1800)
 def test_an_implausible_measurement_is_refused_naming_what_and_changes_nothing(daemon):
     # the robot's +3 deg hip offset is beyond a 2 deg bound: measured, refused, nothing stored
     spine, nodes, runner, cal = daemon("sim-real.toml", OFFSETS["sim-real.toml"], max_offset_deg=2.0)

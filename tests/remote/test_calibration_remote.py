@@ -9,11 +9,14 @@ import json
 import math
 import subprocess
 
+import pytest
+
 from standup.daemon.calibration import calibration_path
 from standup.daemon.config import CalibrationConfig
 from tests.remote.conftest import STANDUP, ctl
 
 
+@pytest.mark.timeout(1800)
 def test_ctl_calibrate_is_refused_when_idle_then_measures_stores_and_shows_it(served, tmp_path):
     # the nominal robot: its encoders and inclinometer are true, so the calibration finds ~0
     s = served(telemetry=False, calibration=CalibrationConfig(file=str(tmp_path / "cal" / "{robot_id}.json"),
