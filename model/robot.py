@@ -91,7 +91,11 @@ def load_robot_model(path: str | Path | None = None) -> RobotModel:
     sensors = data.get("sensors")
     picked = {k: data[k] for k in ("urdf", "torque_limit") if k in data}
     if isinstance(sensors, dict) and "encoder" in sensors:
-        picked["sensors"] = {"encoder": sensors["encoder"]}
+        enc = sensors["encoder"]
+        # the counts only: the rest of the table (a simulated encoder's zero offset) is the
+        # simulated robot's, checked by sim_bus.config
+        picked["sensors"] = {"encoder": {k: v for k, v in enc.items() if k == "counts_per_rev"}
+                             if isinstance(enc, dict) else enc}
     c = from_dict(_Constants, picked, path)
     if c.sensors is None:
         raise ConfigError(path, "sensors.encoder", "missing (required)")

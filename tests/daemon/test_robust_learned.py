@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 from standup.config import default_path
-from standup.daemon.learned import LearnerStore
+from standup.daemon.controllers.learned import LearnerStore
 from standup.learning.episode import ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.robust_lower import ActorDisturberCritic
