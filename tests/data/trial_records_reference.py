@@ -7,6 +7,7 @@ environment's compiled paths must give the records the Python ones gave, bit for
 """
 import hashlib
 import json
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -21,16 +22,22 @@ from standup.daemon import traincmd
 CASES = (("train.toml", 0, 30), ("train-route.toml", 1, 60))
 
 
-def run(config: str, seed: int, trials: int) -> dict:
-    """The seed's trials.jsonl text and a SHA-256 of its final weights' arrays."""
-    path = default_path(config)
-    cfg, path = traincmd.load_train_config(path, {"trials": trials})
+def run(config: str, seed: int, trials: int, toml: str | None = None) -> dict:
+    """The seed's trials.jsonl text and a SHA-256 of its final weights' arrays. `toml`: the
+    training config's text to use instead of the bundled file's (the reference's own, so that a
+    later change of the bundled config does not change what is compared), beside a copy of the
+    bundled robot files."""
     with tempfile.TemporaryDirectory() as tmp:
+        configs = Path(tmp) / "config"
+        shutil.copytree(default_path(config).parent, configs, ignore=shutil.ignore_patterns("__pycache__"))
+        if toml is not None:
+            (configs / config).write_text(toml)
+        cfg, path = traincmd.load_train_config(configs / config, {"trials": trials})
         traincmd.run_seed(traincmd.SeedJob(seed, Path(tmp), cfg, path))
         out = Path(tmp) / f"seed_{seed}"
         with np.load(out / "final.npz") as z:
             digest = hashlib.sha256(b"".join(z[k].tobytes() for k in sorted(z.files))).hexdigest()
-        return {"config": config, "seed": seed, "trials": trials,
+        return {"config": config, "seed": seed, "trials": trials, "toml": (configs / config).read_text(),
                 "records": (out / "trials.jsonl").read_text(), "weights_sha256": digest}
 
 

@@ -18,6 +18,6 @@ REFERENCE = json.loads((Path(__file__).parent.parent / "data" / "trial_records_r
 @pytest.mark.parametrize("case", CASES, ids=[f"{c[0]}-seed{c[1]}" for c in CASES])
 def test_the_records_are_the_reference_revisions_bit_for_bit(case):
     want = next(c for c in REFERENCE["cases"] if (c["config"], c["seed"], c["trials"]) == case)
-    got = run(*case)
+    got = run(*case, toml=want["toml"])
     assert got["records"].splitlines() == want["records"].splitlines()
     assert got["weights_sha256"] == want["weights_sha256"]
