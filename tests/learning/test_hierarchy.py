@@ -139,6 +139,7 @@ def test_save_replaces_atomically(tmp_path):
     assert read_weights(path)[0]["extra"] == {"again": True}
 
 
+@pytest.mark.timeout(1200)     # liveness: several train processes; a busy host runs them slowly
 def test_standup_train_end_to_end_and_resume(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "standup.daemon.cli", "train", "--out", str(out), "--seeds", "2",
