@@ -87,7 +87,7 @@ FORMAT = "standup-calibration"
 #: deg/s: a joint or the pitch moving faster than this when calibrate is asked is not at rest
 #: (a still joint's estimated rate dithers by up to 7 deg/s on an encoder count's edge).
 MOVING_DEG_S = 30.0
-#: deg: a seek's goal ends this far beyond the stop plus max_offset_deg (always past it).
+#: deg: a seek's goal ends this far beyond the stop plus max_offset_deg and push_torque / k_servo.
 SEEK_BEYOND_DEG = 10.0
 
 
@@ -398,7 +398,10 @@ class Homing(Controller):
         """The joint's goal past its +L stop; the stop is found when the servo presses with
         push_torque and the joint is at rest."""
         limit = self.stops.hip if joint == 0 else self.stops.knee
-        self._ramp(joint, limit + (self.c.max_offset_deg + SEEK_BEYOND_DEG) * D - self.offsets0[joint], dt)
+        # past the stop by the largest plausible offset, a margin, and what the servo needs to
+        # press with push_torque (15 deg at 4 N m): else a small max_offset_deg never presses
+        beyond = (self.c.max_offset_deg + SEEK_BEYOND_DEG) * D + self.push / SERVO_K
+        self._ramp(joint, limit + beyond - self.offsets0[joint], dt)
         angle = est.hip if joint == 0 else est.knee
         pressing = (self.goal[joint] - angle) * SERVO_K >= self.push
         if pressing and self._at_rest(t):
