@@ -405,7 +405,10 @@ class Homing(Controller):
         pressing = (self.goal[joint] - angle) * SERVO_K >= self.push
         if pressing and self._at_rest(t):
             raw = angle + self.offsets0[joint]
-            if abs(raw - limit) > (self.c.max_offset_deg + 2.0) * D:
+            # far past any plausible offset: blocked (an obstacle, a fold), not the stop. Within
+            # 10 deg of the bound the run goes on and the measured offset itself is refused by
+            # name if it is beyond max_offset_deg
+            if abs(raw - limit) > (self.c.max_offset_deg + 10.0) * D:
                 self._fail(f"the {name} stalled at {raw / D:.1f} deg (as read), {abs(raw - limit) / D:.1f} deg from "
                            f"its stop at {limit / D:.0f}: blocked, or an offset beyond max_offset_deg")
             else:
