@@ -231,6 +231,8 @@ def main(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """`standup ctl ...` and its commands (each with --help)."""
+    from standup.daemon.controllers import registry  # the names ctl offers are the daemon's
+
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("connection and output")
     g.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -268,7 +270,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--reason", help="recorded as the fault reason")
     add("reset", "clear a fault whose cause is gone (FAULT -> IDLE)")
     s = add("controller", "switch the controller (IDLE or ARMED)")
-    s.add_argument("name", choices=("zero", "damping", "pd_hold", "posture_sequence", "learned"))
+    s.add_argument("name", choices=registry.NAMES)
     s.add_argument("--b", type=float, help="damping: gain in N m s/rad")
     s.add_argument("--hip-deg", type=float, help="pd_hold: hip posture (deg)")
     s.add_argument("--knee-deg", type=float, help="pd_hold: knee posture (deg)")

@@ -42,9 +42,12 @@ from typing import Any, Callable
 
 import msgspec
 import zenoh
+
 from standup.config.loader import ConfigError, from_dict
-from standup.daemon.controllers.base import Controller, Damping, PDHold, PostureSequence, ZeroTorque
+from standup.daemon.controllers import registry
+from standup.daemon.controllers.base import ZeroTorque
 from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.controllers.registry import radians
 from standup.daemon.remote import commands
 from standup.daemon.remote.commands import COMMANDS, MAX_ERROR, CommandError
 from standup.daemon.runtime.config import DaemonConfig, ZenohConfig
@@ -103,21 +106,6 @@ SAFETY_KEYS = commands.SafetyParams.__struct_fields__
 def payload_bytes(payload: Any) -> bytes:
     """A query's payload (zenoh.ZBytes or None) as bytes."""
     return b"" if payload is None else payload.to_bytes()
-
-
-def build_controller(p: commands.Controller) -> Controller:
-    """A controller from a decoded `controller` payload (angles in deg)."""
-    if isinstance(p, commands.ZeroTorque):
-        return ZeroTorque()
-    if isinstance(p, commands.Damping):
-        return Damping(p.b)
-    if isinstance(p, commands.PDHold):
-        return PDHold(math.radians(p.hip_deg), math.radians(p.knee_deg))
-    return PostureSequence(radians(p.sequence_deg), reach=math.radians(p.reach_deg), time_limit=p.time_limit)
-
-
-def radians(pairs: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    return [(math.radians(hip), math.radians(knee)) for hip, knee in pairs]
 
 
 # ---------------------------------------------------------------------- log records
@@ -299,7 +287,7 @@ class Remote:
                     raise CommandError("controller learned: no learner loaded (cmd/load first)")
                 ctrl = self.learner.controller
             else:
-                ctrl = build_controller(params)
+                ctrl = registry.build(params.__struct_config__.tag, params)
             action = lambda: {"controller": (spine.switch(ctrl), ctrl.describe())[1]}
         elif name == "params":
             current = spine.cfg.safety

@@ -16,6 +16,7 @@ import jsonschema
 import numpy as np
 import pytest
 import zenoh
+
 from standup.config import default_path
 from standup.daemon.remote import commands
 from standup.daemon.runtime.config import LearningConfig
@@ -31,6 +32,15 @@ def test_the_committed_schema_and_table_are_what_the_generator_writes():
     remote_md = SCHEMA_FILE.with_name("REMOTE.md").read_text()
     assert commands.remote_md_text(remote_md) == remote_md
     assert commands.main(["--check"]) == 0
+
+
+def test_the_schema_names_the_registry_s_controllers():
+    from typing import get_args
+
+    from standup.daemon.controllers import registry
+
+    tags = [t.__struct_config__.tag for t in get_args(commands.Controllers)]
+    assert tags == list(registry.NAMES)
 
 
 # ---------------------------------------------------------------------- the client: schema only
