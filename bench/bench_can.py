@@ -28,6 +28,7 @@ import timeit
 from pathlib import Path
 
 import can
+
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.protocol import EncoderFrame, FrameId, Node, Protocol, TorqueCommand

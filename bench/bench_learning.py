@@ -26,6 +26,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+
 from standup.daemon.training.train import load_train_config
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.trainer import run_trial

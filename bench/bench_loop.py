@@ -41,6 +41,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.controllers.base import DEFAULT_SEQUENCE_DEG, PostureSequence
 from standup.daemon.runtime import service as dmain

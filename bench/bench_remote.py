@@ -26,6 +26,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.remote.server import Services
 from standup.daemon.runtime.config import DaemonConfig, LoopConfig, TelemetryConfig, ZenohConfig

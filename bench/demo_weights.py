@@ -40,6 +40,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
 from reproduce import config_for  # noqa: E402
+
 from standup.config import default_path  # noqa: E402
 from standup.daemon.training import train as traincmd  # noqa: E402
 from standup.learning.hierarchy import with_learning_params  # noqa: E402

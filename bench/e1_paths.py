@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+
 from standup.learning.episode import ServoCommand
 from standup.sim_bus.learning_env import SimLearningEnv
 

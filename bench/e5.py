@@ -55,6 +55,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
 from reproduce import config_for  # noqa: E402
+
 from standup.config import default_path  # noqa: E402
 from standup.learning.hierarchy import HierarchicalAgent  # noqa: E402
 from standup.learning.weights import read_weights, robot_fingerprint, save_weights, write_atomic  # noqa: E402

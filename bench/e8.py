@@ -29,6 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
 from standup.learning.robust import ActorDisturberCritic, ValueGradientRRL, linear_pendulum, riccati, run_trials, saddle_gains
 
 HERE = Path(__file__).parent

@@ -33,6 +33,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
 from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.ingnet import INGnetParams
 from standup.learning.pendulum import Pendulum, PendulumParams

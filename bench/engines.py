@@ -30,6 +30,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 from standup.learning.task import TrialJudge
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 

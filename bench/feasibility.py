@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from standup.learning.task import Outcome, TaskRules, TrialJudge
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 

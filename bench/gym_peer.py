@@ -31,6 +31,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+
 from standup.sim_bus import gym_env
 
 HERE = Path(__file__).resolve().parent

@@ -66,6 +66,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HRLParams

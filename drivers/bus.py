@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+
 from standup.config.loader import bounded, from_dict
 
 

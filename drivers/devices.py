@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 from typing import Protocol as TypingProtocol
 
 import can
+
 from standup.drivers.bus import BusPort
 from standup.drivers.protocol import (
     COUNTER_MODULO,

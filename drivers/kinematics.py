@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+
 from standup.config import default_path
 
 #: The frames that can touch the ground, as (foot: toe, heel), knee, hip, head.

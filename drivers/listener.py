@@ -10,6 +10,7 @@ import time
 from typing import NamedTuple
 
 import can
+
 from standup.drivers.protocol import BadFrame, FrameId, Protocol
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+
 from standup.learning.task import Outcome
 
 # The one-joint robot of sec. 3.3.2: "theta2 fixed to 0 by servo control", stiffly, whatever

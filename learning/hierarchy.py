@@ -90,6 +90,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import Observation, ServoCommand
 from standup.learning.ingnet import INGnetParams

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
 from standup.learning.qlambda import Grid
 
 FloatArray = NDArray[np.float64]

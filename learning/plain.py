@@ -41,6 +41,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from standup.learning.actor_critic import Action, ActorCritic, ActorCriticParams
 from standup.learning.episode import Observation, TorqueCommand
 from standup.learning.hierarchy import TrialRecord

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
 from standup.learning.noise import LowPassNoise
 
 FloatArray = NDArray[np.float64]

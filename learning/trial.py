@@ -21,6 +21,7 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
+
 from standup.learning.episode import Command, Observation, ServoCommand, knee_lock_torque
 from standup.learning.rewards import servo_joint_torque
 from standup.learning.task import TaskRules, TrialJudge

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, restore_agent
 from standup.learning.noise import NoiseSchedule

@@ -22,6 +22,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 import can
+
 from standup.config.loader import bounded
 from standup.drivers.protocol import DEG, CounterSource, EncoderFrame, InclinometerFrame
 

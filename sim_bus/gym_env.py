@@ -50,6 +50,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
 from standup.drivers.estimator import StateEstimator
 from standup.learning.rewards import reward_3_22 as plain_reward
 from standup.learning.task import Outcome, TaskRules, TrialJudge

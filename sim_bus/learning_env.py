@@ -25,6 +25,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
 from standup.learning.episode import Command, Observation, TorqueCommand, knee_lock_torque

@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from standup.config.loader import bounded, choice
 from standup.model.robot import LINKS
 from standup.sim_bus.config import RobotConfig

@@ -32,6 +32,7 @@ from typing import Any
 
 import can
 import numpy as np
+
 from standup.config.loader import bounded, choice
 from standup.drivers.bus import BusConfig, BusPort, open_bus
 from standup.drivers.protocol import (
@@ -364,7 +365,7 @@ class SimNodes:
         sample the sensors and, when no fault can apply, build the frames answering the SYNC
         expected next, which is then answered with sends alone. Returns the frames handled.
         Commands, steps, samples, counters and fault draws come in the order of `handle` doing
-        it all at SYNC (tests/sim/test_local_robot.py); only the robot's motion and the frames'
+        it all at SYNC (tests/sim_bus/test_local_robot.py); only the robot's motion and the frames'
         encoding leave the SYNC-to-command time. Two exceptions: a fault injected or a rig
         call made from another thread between this and the SYNC takes effect one tick later
         (`reset` excepted: it drops what was prepared and hands its counters back),

@@ -28,6 +28,7 @@ from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
+
 from standup.model.chain import BODY_INDEX, PlanarChain
 from standup.model.robot import LINKS
 from standup.sim_bus import planar

@@ -5,7 +5,7 @@ Pinocchio's `aba` the step cost about 17 us, half of it converting five-element 
 and back for one 3 us call; compiled with numba the whole step (contacts, friction, stops,
 dynamics, integration) costs about 1 us.
 
-Dynamics (the same rigid-body model Pinocchio builds from the URDF; tests/sim/test_planar.py
+Dynamics (the same rigid-body model Pinocchio builds from the URDF; tests/sim_bus/test_planar.py
 checks the accelerations against `pinocchio.aba` at random states): coordinates
 q = [x, z, pitch, knee, hip] with body angles phi3 = pitch, phi2 = phi3 + s_k knee,
 phi1 = phi2 + s_h hip (rotations about +y). Each body's centre of mass c_i has the linear

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import zenoh
+
 from standup.sim_bus.nodes import SimNodes, stats_dict
 
 PREFIX = "standup-rig"

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from standup.learning.rewards import SERVO_B, SERVO_K
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.physics import Physics

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from standup.sim_bus.config import Sensors
 
 _BLOCK = 4096

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from standup.learning.episode import ServoCommand
 from standup.learning.imitation import Teacher
 from standup.sim_bus.learning_env import SimLearningEnv

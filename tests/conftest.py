@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+
 from standup.config import default_path
 from standup.sim_bus import planar  # noqa: F401  (compiles the physics step once, before any
 

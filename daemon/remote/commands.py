@@ -26,6 +26,7 @@ from typing import Annotated, Any, Literal, Union
 
 import msgspec
 from msgspec import UNSET, Meta, Struct, UnsetType
+
 from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.safety import SafetyConfig
 from standup.daemon.runtime.states import State

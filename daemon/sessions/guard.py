@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from standup.learning.hierarchy import HierarchicalAgent, agent_state, restore_agent, with_learning_params
 
 

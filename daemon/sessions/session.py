@@ -60,6 +60,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
 from standup.daemon.controllers.base import SERVO_B, SERVO_K, Controller
 from standup.daemon.controllers.learned import LearnedController, LearnerStore
 from standup.daemon.runtime.config import LearningConfig

@@ -172,6 +172,7 @@ class _Writer:
     def __init__(self, sinks: Sinks, scalar_groups: dict[str, list[str]]) -> None:
         import numpy as np
         import rerun as rr
+
         from standup.daemon.telemetry.recording import Recorder, blueprint
         from standup.drivers.kinematics import Kinematics
         self.np, self.rr = np, rr

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from standup.config.loader import ConfigError, bounded, choice, from_dict, read_toml
 from standup.daemon.training import train as traincmd
 from standup.daemon.training.progress import ordinal

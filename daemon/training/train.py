@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Hashable, TextIO
 
 import numpy as np
+
 from standup.config import default_path
 from standup.config.loader import ConfigError, bounded, choice, from_dict, read_toml
 from standup.daemon.training import pool

@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 
 import pytest
+
 from standup.daemon.runtime.config import DaemonConfig, LoopConfig
 from standup.daemon.runtime.loop import Spine
 from standup.drivers.bus import BusConfig, open_bus

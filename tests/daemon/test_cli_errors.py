@@ -5,6 +5,7 @@ no udp_multicast bus, a --channel that is no multicast group."""
 from __future__ import annotations
 
 import pytest
+
 from standup.daemon.cli import main
 
 

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+
 from standup.config.loader import ConfigError
 from standup.daemon.runtime.clock import RealTimeClock, SpinMargin
 from standup.daemon.runtime.config import load_daemon_config

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+
 from standup.config import default_path
 from standup.learning.weights import read_weights
 

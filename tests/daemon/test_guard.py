@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.daemon.controllers.learned import LearnerStore
 from standup.daemon.runtime.config import LearningConfig
@@ -17,7 +18,6 @@ from standup.daemon.sessions.session import LearningSession, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.hierarchy import agent_state
 from standup.learning.weights import load_weights, read_weights
-
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 
 

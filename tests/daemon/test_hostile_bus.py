@@ -8,13 +8,13 @@ import math
 import random
 
 import can
+
 from standup.daemon.controllers.base import PDHold
 from standup.daemon.runtime.states import State
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.protocol import COUNTER_MODULO, EncoderFrame, FrameId, Protocol, crc8
 from standup.sim_bus.faults import DeviceFaults
 from standup.sim_bus.nodes import NodesConfig
-
 from tests.daemon.conftest import request, run_ticks
 from tests.daemon.test_loop import ready
 

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.daemon.controllers.base import Damping, PDHold, PostureSequence
 from standup.daemon.runtime.loop import RequestError
 from standup.daemon.runtime.states import State
-
 from tests.daemon.conftest import request, run_ticks
 
 D = math.radians

@@ -24,9 +24,9 @@ from pathlib import Path
 import can
 import pytest
 import rerun as rr
-from standup.drivers.listener import CommandLog
 
-from tests.can.conftest import unique_group
+from standup.drivers.listener import CommandLog
+from tests.drivers.conftest import unique_group
 from tests.remote.conftest import free_port
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"

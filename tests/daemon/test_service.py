@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+
 from standup.daemon.cli import build_parser
 from standup.daemon.runtime.config import load_daemon_config
 

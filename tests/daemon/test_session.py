@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.daemon.controllers.learned import LearnerStore
 from standup.daemon.runtime.config import LearningConfig
@@ -26,7 +27,6 @@ from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
 from standup.learning.weights import read_weights, save_weights
-
 from tests.daemon.conftest import request, run_ticks
 
 D = math.pi / 180.0

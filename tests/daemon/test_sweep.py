@@ -8,6 +8,7 @@ import json
 from argparse import Namespace
 
 import pytest
+
 from standup.config import default_path
 from standup.daemon.training import sweep as sweepcmd
 

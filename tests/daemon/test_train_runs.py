@@ -22,6 +22,7 @@ import threading
 from pathlib import Path
 
 import pytest
+
 from standup.config import default_path
 from standup.daemon.training import progress
 from standup.daemon.training import train as traincmd

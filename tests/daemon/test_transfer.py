@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.learning.weights import read_weights
 

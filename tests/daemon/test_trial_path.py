@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.daemon.controllers.learned import LearnerStore
 from standup.daemon.runtime.config import LearningConfig
@@ -20,7 +21,6 @@ from standup.daemon.sessions.trials import SessionRunner
 from standup.learning.trainer import run_trial
 from standup.learning.weights import read_weights
 from standup.sim_bus.learning_env import SimLearningEnv
-
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 
 TRIALS = 10

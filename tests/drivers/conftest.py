@@ -34,6 +34,7 @@ def link(request):
     """factory(nodes_config=None, deadline=0.05) -> (RobotInterface, SimNodes): the simulated
     robot in a thread and the controller side, on a fresh virtual bus; closed after the test."""
     import can
+
     from standup.drivers.devices import InterfaceConfig, RobotInterface
     from standup.sim_bus.nodes import NodesConfig, SimNodes
     from standup.sim_bus.robot import SimRobot

@@ -19,6 +19,7 @@ import time
 
 import can
 import pytest
+
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.protocol import DEG, DriverFault, FrameId, NmtState, Node, TorqueCommand

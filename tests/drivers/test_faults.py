@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import can
 import pytest
+
 from standup.drivers.protocol import DriverFault, FrameId, TorqueCommand
 from standup.sim_bus.faults import DeviceFaults, FaultKind
 from standup.sim_bus.nodes import NodesConfig

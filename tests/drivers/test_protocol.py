@@ -7,6 +7,7 @@ import random
 
 import can
 import pytest
+
 from standup.config.loader import ConfigError
 from standup.drivers.bus import BusConfig, BusPort, load_bus_config, open_bus
 from standup.drivers.protocol import (

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import can
 import pytest
+
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.protocol import Protocol, default_dbc_path
 from standup.sim_bus.nodes import SimNodes

@@ -6,6 +6,7 @@ import socket
 
 import pytest
 import zenoh
+
 from standup.drivers.protocol import DEG, DriverFault
 from standup.sim_bus.rig import RigConfig, RigServer, rig_request, zenoh_config
 

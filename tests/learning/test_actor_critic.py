@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import (
     Action,
     ActorCritic,

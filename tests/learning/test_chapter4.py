@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import Observation
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, restore_agent

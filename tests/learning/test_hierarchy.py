@@ -10,6 +10,7 @@ import zipfile
 
 import numpy as np
 import pytest
+
 from standup.learning.episode import Observation
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.task import Outcome

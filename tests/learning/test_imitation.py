@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.imitation import (
     Teacher,
     TeacherError,

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.ingnet import INGnetParams
 from standup.learning.pendulum import Pendulum, PendulumParams, run_trial, wrap

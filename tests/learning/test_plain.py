@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.episode import Observation, TorqueCommand
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.task import Outcome

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.qlambda import Grid, QLambda, QLambdaParams, TrialDepthCounter
 
 

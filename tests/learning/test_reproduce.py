@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
+
 from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.plain import PlainAgent

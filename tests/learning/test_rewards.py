@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import h
 from standup.learning.rewards import (
     SERVO_B,

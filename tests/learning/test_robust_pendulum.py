@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.ingnet import INGnet, INGnetParams
 from standup.learning.pendulum import Pendulum, PendulumParams

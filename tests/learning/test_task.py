@@ -201,6 +201,7 @@ def test_ordinary_trials_are_judged_exactly_as_before():
     limits) and a hop on full hip torque. None crosses 180 deg, and the two rules agree on every
     tick. A kick over backwards on full knee torque crosses it, and only there do they part."""
     import numpy as np
+
     from standup.drivers.kinematics import Kinematics
     from standup.learning.rewards import servo_joint_torque
     from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot

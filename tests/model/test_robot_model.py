@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.config.loader import ConfigError
 from standup.drivers.kinematics import Kinematics
 from standup.model.chain import PlanarChain

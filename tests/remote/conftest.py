@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+
 from standup.config import default_path
 from standup.daemon.remote.server import Services
 from standup.daemon.runtime.config import LearningConfig, TelemetryConfig, ZenohConfig
@@ -21,7 +22,6 @@ from standup.daemon.runtime.loop import Spine
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.listener import CommandLog
 from standup.sim_bus.nodes import SimNodes
-
 from tests.daemon.conftest import hil  # noqa: F401  (the fixture, re-exported for these tests)
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]

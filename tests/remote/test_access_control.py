@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from standup.config import default_path
 from standup.daemon.runtime.states import State
-
 from tests.remote.conftest import ctl
 
 
@@ -50,6 +49,7 @@ def test_a_viewer_cannot_forge_faults_status_or_liveliness(served, tmp_path):
     import time
 
     import zenoh
+
     from standup.daemon.cli.ctl import client_config
 
     conf = acl_config(tmp_path)

@@ -14,13 +14,13 @@ import time
 import pytest
 import rerun as rr
 import zenoh
+
 from standup.config import default_path
 from standup.daemon.cli import build_parser
 from standup.daemon.cli.ctl import call, client_config
 from standup.daemon.remote.server import Remote, open_session
 from standup.daemon.runtime.config import ZenohConfig
 from standup.daemon.runtime.states import State
-
 from tests.daemon.conftest import run_ticks
 from tests.remote.conftest import STANDUP, free_port
 

@@ -9,9 +9,9 @@ import sys
 import time
 
 import zenoh
+
 from standup.daemon.cli.ctl import client_config
 from standup.daemon.runtime.states import State
-
 from tests.remote.conftest import ctl
 
 SEQ = "--sequence=-100,20;-140,25;-60,10;0,0"
@@ -225,6 +225,7 @@ def test_estop_acts_on_a_malformed_payload(served):
 
 def test_load_weights_switch_to_learned_save_and_refuse_bad_files(served, tmp_path):
     import numpy as np
+
     from standup.config import default_path
     from standup.learning.hierarchy import HierarchicalAgent, HRLParams
     from standup.learning.weights import read_weights, robot_fingerprint, save_weights
@@ -260,6 +261,7 @@ def test_load_weights_switch_to_learned_save_and_refuse_bad_files(served, tmp_pa
 
 def test_save_and_load_stay_in_the_weights_directory_and_replace_only_weights(served, tmp_path):
     import numpy as np
+
     from standup.config import default_path
     from standup.learning.hierarchy import HierarchicalAgent, HRLParams
     from standup.learning.weights import read_weights, robot_fingerprint, save_weights

@@ -6,13 +6,13 @@ from __future__ import annotations
 import json
 
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.runtime.config import LearningConfig
 from standup.daemon.runtime.states import State
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import read_weights, robot_fingerprint, save_weights
 from standup.sim_bus.config import load_robot_config
-
 from tests.remote.conftest import ctl
 from tests.remote.test_remote import raw_client
 

@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 import rerun as rr
+
 from standup.config import default_path
 from standup.daemon.controllers.base import PDHold
 from standup.daemon.controllers.learned import LearnerStore
@@ -26,7 +27,6 @@ from standup.daemon.sessions.trials import SessionRunner
 from standup.daemon.telemetry.publish import Telemetry
 from standup.daemon.telemetry.recording import ROBOT_FRAME
 from standup.drivers.kinematics import Kinematics
-
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 from tests.remote.conftest import ctl
 

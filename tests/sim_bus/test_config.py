@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from standup.config.loader import ConfigError
 from standup.sim_bus.config import load_robot_config
 

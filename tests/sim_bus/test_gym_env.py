@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RecordEpisodeStatistics, TimeLimit
+
 from standup.learning.rewards import SERVO_B, SERVO_K, servo_joint_torque
 from standup.sim_bus import gym_env
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from standup.learning.episode import TorqueCommand
 from standup.sim_bus.learning_env import Randomization, SimLearningEnv
 

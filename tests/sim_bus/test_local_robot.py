@@ -12,6 +12,7 @@ import itertools
 import can
 import numpy as np
 import pytest
+
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.drivers.loopback import LoopbackBus

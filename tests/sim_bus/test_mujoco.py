@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.config.loader import ConfigError
 from standup.sim_bus import planar
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot
 
 
@@ -220,6 +221,7 @@ def test_torque_is_saturated(robot_config, engine):
 
 def test_one_kinematics_pass_gives_theta_m_and_heights():
     import pinocchio as pin
+
     from standup.drivers.kinematics import Kinematics
 
     kin = Kinematics()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from standup.sim_bus import planar
 from standup.sim_bus.robot import SimRobot
 

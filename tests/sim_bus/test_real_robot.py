@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.config.loader import ConfigError
 from standup.daemon.cli.sim import load_sim_config

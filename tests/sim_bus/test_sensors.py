@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.sim_bus.config import load_robot_config
 from standup.sim_bus.robot import SimRobot
 from standup.sim_bus.sensors import SensorModel, angle_to_counts, counts_to_angle

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.config.loader import ConfigError
 from standup.daemon.training import train as traincmd
