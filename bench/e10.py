@@ -52,6 +52,7 @@ sys.path.insert(0, str(HERE))
 
 from demo_weights import evaluate  # noqa: E402
 from e5 import rows_of, run_one  # noqa: E402
+
 from standup.config import default_path  # noqa: E402
 from standup.sim_bus.learning_env import Randomization  # noqa: E402
 

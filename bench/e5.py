@@ -62,6 +62,7 @@ sys.path.insert(0, str(HERE))
 from demo_runs import ROBOTS as SIM  # noqa: E402
 from demo_runs import demo_command, run_demo  # noqa: E402
 from reproduce import config_for  # noqa: E402
+
 from standup.config import default_path  # noqa: E402
 from standup.learning.hierarchy import HierarchicalAgent  # noqa: E402
 from standup.learning.weights import read_weights, robot_fingerprint, save_weights, write_atomic  # noqa: E402

@@ -96,6 +96,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import DisturbedServoCommand, Observation, ServoCommand
 from standup.learning.ingnet import INGnetParams

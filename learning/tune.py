@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+
 from standup.learning.hierarchy import HierarchicalAgent, with_learning_params
 
 

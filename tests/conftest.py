@@ -9,6 +9,7 @@ import socket
 from pathlib import Path
 
 import pytest
+
 from standup.config import default_path
 from standup.sim_bus import planar  # noqa: F401  (compiles the physics step once, before any
 

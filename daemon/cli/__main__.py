@@ -1,5 +1,7 @@
-"""`python -m standup.daemon.cli`: the `standup` command."""
+"""`python -m standup.daemon.cli`: the standup command, as the installed script runs it."""
+
+import sys
 
 from standup.daemon.cli import main
 
-raise SystemExit(main())
+sys.exit(main())

@@ -68,6 +68,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+
 from standup.config.loader import ConfigError, bounded, choice, from_dict
 from standup.daemon.controllers.base import SERVO_B, SERVO_K, Controller
 from standup.daemon.runtime.config import DaemonConfig

@@ -14,6 +14,7 @@ import re
 import shutil
 
 import pytest
+
 from standup.config import default_path
 from standup.config.loader import ConfigError
 from standup.daemon.cli.sim import load_sim_config
@@ -25,7 +26,6 @@ from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.sim_bus.nodes import SimNodes
-
 from tests.daemon.conftest import request as on_control_thread
 from tests.daemon.conftest import run_ticks
 

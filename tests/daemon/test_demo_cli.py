@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+
 from standup.config import default_path
 from standup.learning.weights import read_weights
-
 from tests.conftest import tcp_listeners
 
 STANDUP = [sys.executable, "-m", "standup.daemon.cli"]

@@ -5,6 +5,7 @@ daemon's learned controller with plain servo commands, no disturbance, learning 
 from __future__ import annotations
 
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.controllers.learned import LearnerStore
 from standup.learning.episode import ServoCommand

@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
 from standup.config import default_path
 from standup.daemon.training import train as traincmd
 

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
+
 from standup.drivers.kinematics import POINTS, Kinematics
 
 

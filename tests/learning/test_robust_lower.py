@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+
 from standup.learning.actor_critic import ActorCriticParams, TDCritic
 from standup.learning.episode import ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from standup.config import default_path
 from standup.daemon.training import train as traincmd
 from standup.learning.hierarchy import HierarchicalAgent

@@ -10,9 +10,9 @@ import math
 import subprocess
 
 import pytest
+
 from standup.daemon.runtime.config import CalibrationConfig
 from standup.daemon.sessions.calibration import calibration_path
-
 from tests.remote.conftest import STANDUP, ctl
 
 

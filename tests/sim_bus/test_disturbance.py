@@ -5,6 +5,7 @@ besides the motors', outside their saturation, applied by the offline environmen
 from __future__ import annotations
 
 import numpy as np
+
 from standup.learning.episode import DisturbedServoCommand, ServoCommand
 from standup.sim_bus.learning_env import Randomization, SimLearningEnv
 from standup.sim_bus.robot import SimRobot
