@@ -158,7 +158,7 @@ prep = dmain.prepare(None, bus=bus, timing="realtime")
 prep.cfg = dataclasses.replace(prep.cfg, realtime=dataclasses.replace(prep.cfg.realtime, sched_fifo_priority=10))
 nodes = SimNodes(SimRobot(), open_bus(bus))
 stop = threading.Event()
-box = {{}}
+box = {}
 def ready(spine):
     box["spine"] = spine
     threading.Timer(0.5, stop.set).start()

@@ -36,7 +36,7 @@ STANDUP = [sys.executable, "-m", "standup.daemon.cli"]
 _RAY_HOLDER = """
 import sys
 import ray
-from standup.daemon import pool
+from standup.daemon.training import pool
 held = pool._Ray(pool.LOCAL_RAY, 2)
 print(ray.get_runtime_context().gcs_address, flush=True)
 sys.stdin.read()
