@@ -46,12 +46,13 @@ def test_standup_run_process_driven_by_ctl(tmp_path):
         return p.returncode, [json.loads(line) for line in p.stdout.splitlines()]
 
     try:
-        t_end = time.monotonic() + 240          # liveness: a busy host starts the daemon slowly
+        # until the daemon answers IDLE, however long a busy host takes (a hang is the test's
+        # own timeout's to catch): only a daemon that died fails here
         while True:
             code, out = ctl("status", "--timeout", "1")
             if code == 0 and out[0]["status"]["state"] == "IDLE":
                 break
-            assert time.monotonic() < t_end and daemon.poll() is None, daemon.stdout.read() if daemon.poll() else out
+            assert daemon.poll() is None, daemon.stdout.read()
             time.sleep(0.2)
         assert ctl("arm")[1][0]["state"] == "ARMED"
         code, lines = ctl("watch", "--count", "5")
