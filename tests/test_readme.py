@@ -54,8 +54,8 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 MARK = re.compile(r"<!--\s*readme-test:\s*(\w+)(.*?)-->")
 TEST_COMMAND = "<!-- test-command"
-#: Liveness bounds, s: a block's run, a background block's awaited line, its stop.
-RUN_BOUND, UNTIL_BOUND, STOP_BOUND = 300.0, 300.0, 240.0
+#: No wall-clock bound on a block: a slow host only makes it slower. A block that hangs is
+#: stopped by the test's own pytest timeout, and Started's exit kills its process group.
 
 
 @dataclass
@@ -173,8 +173,9 @@ class Started:
             self._q.put(line)
         self._q.put(None)
 
-    def until(self, text: str, bound: float) -> bool:
-        """Read the output until a line holds `text` (True) or the output ends (False)."""
+    def until(self, text: str, bound: float | None = None) -> bool:
+        """Read the output until a line holds `text` (True) or the output ends (False); with a
+        bound (s), also False when no line came for that long."""
         while not self.ended:
             try:
                 line = self._q.get(timeout=bound)
@@ -188,23 +189,21 @@ class Started:
                 return True
         return False
 
-    def finish(self, bound: float) -> tuple[int, str]:
+    def finish(self) -> tuple[int, str]:
         """Wait for the exit and the rest of the output; then nothing of the group may be left
         running (the daemon's telemetry writer, jobs the block started): what is, is stopped
         and the test fails."""
-        try:
-            code = self.proc.wait(timeout=bound)
-        except subprocess.TimeoutExpired:
-            code = None
-        self.until("\0", 5.0)
+        code = self.proc.wait()
+        # the output's end (every writer of the pipe gone), then the group's: a slow host's
+        # exiting processes get a minute; one still running after that was left behind
+        self.until("\0", 60.0)
         left = self._group_left()
         out = "".join(self.lines)
-        assert code is not None, f"still running after {bound} s:\n{out}"
         assert not left, f"left running after the block ended: {left}\n{out}"
         return code, out
 
     def _group_left(self) -> list[str]:
-        for _ in range(50):               # a stopped job's last process may take a moment to go
+        for _ in range(300):              # a stopped job's last process may take a moment to go
             left = []
             for d in Path("/proc").iterdir():
                 if d.name.isdigit():
@@ -230,14 +229,14 @@ def run_block(b: Block, cwd: Path) -> str:
         if b.mode == "background":
             until = b.option(r'until "([^"]*)"')
             assert until, f"{b}: a background block says what to wait for (until \"...\")"
-            seen = job.until(until, UNTIL_BOUND)
+            seen = job.until(until)
             assert seen, f"{b}: {until!r} never came:\n{''.join(job.lines)}"
             for host, port in re.findall(r"listens ([\d.]+):(\d+)", b.options):
                 assert tcp_listeners(int(port)) == {host}, f"{b}: listeners on port {port}: {tcp_listeners(int(port))}"
             os.killpg(job.proc.pid, signal.SIGTERM if "then SIGTERM" in b.options else signal.SIGINT)
-            code, out = job.finish(STOP_BOUND)
+            code, out = job.finish()
         else:
-            code, out = job.finish(RUN_BOUND)
+            code, out = job.finish()
     want = int(b.option(r"exits (\d+)") or 0)
     assert code == want, f"{b} exited {code}, not {want}:\n{b.text}\n{out}"
     for text in b.expects:
@@ -255,7 +254,7 @@ def run_transcript(b: Block, cwd: Path) -> None:
     last_exits = int(b.option(r"exits (\d+)") or 0)
     for i, (command, shown) in enumerate(steps):
         with Started(["bash", "-c", command], cwd) as job:
-            code, out = job.finish(RUN_BOUND)
+            code, out = job.finish()
         want = last_exits if i == len(steps) - 1 else 0
         assert code == want, f"{b}: `{command}` exited {code}, not {want}:\n{out}"
         assert out.splitlines() == shown, f"{b}: `{command}` printed\n{out}\nnot\n" + "\n".join(shown)

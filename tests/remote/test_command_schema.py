@@ -20,6 +20,7 @@ import zenoh
 from standup.config import default_path
 from standup.daemon.remote import commands
 from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.sessions.calibration import MOVING_DEG_S
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import robot_fingerprint, save_weights
 from standup.sim_bus.config import load_robot_config
@@ -132,6 +133,9 @@ def test_a_client_with_only_the_json_schema_sends_every_command_in_every_form(da
     assert "sequence_deg" in posture and new["learning"] is True and resumed["resume"] == "latest"
 
     assert c.command("arm", payload["arm"][0])["state"] == "ARMED"
+    # calibrate refuses a robot still settling after start-up: in lockstep how many ticks have
+    # run by now depends on the host's speed, so wait for the lying robot to be still (in ticks)
+    s.wait(lambda: settled(c.ask("status")["status"]), timeout=120.0)
     assert c.command("calibrate", payload["calibrate"][0])["state"] == "RUNNING"    # lying at rest: it starts
     assert c.command("stop", payload["stop"][0])["state"] == "ARMED"                # and stops, nothing stored
     assert c.command("load", payload["load"][0])["trials"] == 0
@@ -154,6 +158,13 @@ def test_a_client_with_only_the_json_schema_sends_every_command_in_every_form(da
     assert c.command("disarm", payload["disarm"][0])["state"] == "IDLE"
     sent = {"arm", "load", "controller", "save", "params", "start", "estop", "reset", "stop", "disarm", "calibrate"}
     assert sent == set(c.schema["properties"])
+
+
+def settled(status: dict) -> bool:
+    """The robot still by the daemon's estimate: every rate well below calibrate's MOVING_DEG_S."""
+    e = status.get("estimate_deg") or {}
+    rates = [e.get(k) for k in ("pitch_rate", "hip_rate", "knee_rate")]
+    return all(v is not None and abs(v) < 0.5 * MOVING_DEG_S for v in rates)
 
 
 def wrong_values(node: dict) -> list:
