@@ -12,7 +12,9 @@ INGnet mu = (2 1/rad, 0.8 s/rad); 20-s trials from rest at a random angle; explo
 learning) is tried from hanging on heavier pendulums, m = 1.0, 1.1, ... 3.5 kg (mu = 0.01): its
 "max m" is the heaviest it swings up and holds upright (|theta| < 45 deg) for the last 5 s of
 a 20-s trial, every lighter one included; every mass's outcome is kept, and the heaviest it
-swings up at all is reported too (the thesis does not say how it searched). A run whose
+swings up at all is reported too (the thesis does not say how it searched). The scan is made
+twice: with the gain g learned on (1 kg) and with each pendulum's own g = 1 / (m l^2), what a
+gain learned on line there would converge to (`true_gain`). A run whose
 controller does not do it at m = 1 has failed to learn (max m 0). Also tried: m = 3.0 kg
 with mu = 0.3 (Fig. 5.6(b)).
 Runs: bench/runs/E9/gamma_<g>/seed_<s>.json (a finished run with the same number of trials
@@ -58,7 +60,7 @@ def run(job: tuple[float, int, int, float, float, Path]) -> dict:
     path = runs / f"gamma_{name(gamma)}" / f"seed_{seed}.json"
     if path.exists():
         done = json.loads(path.read_text())
-        if done.get("trials") == trials and "scan" in done:
+        if done.get("trials") == trials and "scan_true_gain" in done:
             return done
     t0 = time.perf_counter()
     base = dataclasses.replace(BASE, torque_limit=t_max)
@@ -71,6 +73,8 @@ def run(job: tuple[float, int, int, float, float, Path]) -> dict:
     out = {"gamma": name(gamma), "seed": seed, "trials": trials, "t_max": t_max, "w_max": w_max, "learned": learned,
            "max_m_kg": scan["max_m_contiguous"], "max_m_any_kg": scan["max_m_any"], "scan": scan,
            "heavy_m3_mu03": swings_up(agent, 3.0, 0.3, base),
+           # the same frozen critic with each pendulum's own input gain (a gain learned on line)
+           "scan_true_gain": mass_scan(agent, base, MASSES, true_gain=True),
            "upright_s_per_trial": [round(u, 2) for u in upright], "units": agent.critic.net.n_units,
            "wall_s": round(time.perf_counter() - t0, 1)}
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -127,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
                          "max_m_kg_median": float(np.median(learned)) if learned else None,
                          "max_m_any_kg_of_runs": any_m, "max_m_any_kg_median": float(np.median(any_m)),
                          "heavy_m3_mu03": sum(r["heavy_m3_mu03"] for r in rows)}
+        true = [r["scan_true_gain"]["max_m_contiguous"] for r in rows if r["learned"]]
+        ours[name(g)]["true_gain"] = {"max_m_kg_of_learned_runs": true,
+                                      "max_m_kg_median": float(np.median(true)) if true else None}
     summary = {"experiment": "E9" + tag, "thesis": THESIS, "ours": ours, "seeds": args.seeds, "trials": args.trials,
                "t_max": args.t_max, "w_max": args.w_max,
                "wall_s": round(time.perf_counter() - t0, 1), "date": dt.date.today().isoformat(),
@@ -136,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     for g, o in ours.items():
         print(f"gamma {g}: learned {o['runs_learned']}/{o['runs']}, max m {o['max_m_kg_of_learned_runs']} "
               f"(median {o['max_m_kg_median']}; thesis {THESIS['max_m_kg'].get(g)}), heaviest at all "
-              f"{o['max_m_any_kg_of_runs']}, m=3 mu=0.3: {o['heavy_m3_mu03']}")
+              f"{o['max_m_any_kg_of_runs']}, m=3 mu=0.3: {o['heavy_m3_mu03']}; with each pendulum's own gain: "
+              f"max m {o['true_gain']['max_m_kg_of_learned_runs']} (median {o['true_gain']['max_m_kg_median']})")
     return 0
 
 

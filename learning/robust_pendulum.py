@@ -23,11 +23,15 @@ sigma = sigma_s min[1, max[0, V1 - V]] (eq. 3.21's rule). The critic is this pac
 TD(lambda) critic (Appendix D, D.20-D.24) on an INGnet over (wrapped theta, theta').
 
 The thesis also learned the input gain g (its reference [10]); we give the learner the
-training pendulum's g, which is what a learned gain converges to there.
+training pendulum's g, which is what a learned gain converges to there. On a heavier pendulum
+a gain learned on line would converge to that pendulum's 1 / (m l^2): `swings_up(...,
+true_gain=True)` tries the frozen critic with that gain, the one thing such learning changes in
+5.32.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -123,21 +127,26 @@ def run_robust_trial(agent: RobustValueGradient, env: Pendulum, rng: np.random.G
     return tally.result(env)
 
 
-def swings_up(agent: RobustValueGradient, m: float, mu: float, base: PendulumParams, hold: float = 5.0) -> bool:
+def swings_up(agent: RobustValueGradient, m: float, mu: float, base: PendulumParams, hold: float = 5.0,
+              true_gain: bool = False) -> bool:
     """The frozen controller (no noise, no disturber) on a pendulum of mass m (kg) and
     friction mu (N m s/rad), from hanging: upright (|theta| < 45 deg) for the trial's last
-    `hold` s, without over-rotating."""
+    `hold` s, without over-rotating. `true_gain`: 5.32 with this pendulum's g = 1 / (m l^2)
+    instead of the one learned on (the critic unchanged)."""
     env = Pendulum(dataclasses.replace(base, m=m, mu=mu, start_spread=0.0))
+    if true_gain:
+        agent = copy.copy(agent)                  # the same critic; only the gain differs
+        agent.params = dataclasses.replace(agent.params, g=1.0 / (m * base.l ** 2))
     trial = run_robust_trial(agent, env, np.random.default_rng(0), learn=False, disturb=False)
     return not trial.over_rotated and trial.final_hold >= hold - 1e-9
 
 
 def mass_scan(agent: RobustValueGradient, base: PendulumParams, masses: np.ndarray,
-              mu: float = 0.01) -> dict[str, object]:
+              mu: float = 0.01, true_gain: bool = False) -> dict[str, object]:
     """`swings_up` for every mass in `masses` (ascending, kg): each outcome, the heaviest
     reached with every lighter one too (`max_m_contiguous`, 0 if the first fails) and the
     heaviest that succeeds at all (`max_m_any`)."""
-    ok = [swings_up(agent, float(m), mu, base) for m in masses]
+    ok = [swings_up(agent, float(m), mu, base, true_gain=true_gain) for m in masses]
     contiguous = 0.0
     for m, good in zip(masses, ok):
         if not good:

@@ -105,6 +105,10 @@ def test_standard_model_based_rl_learns_the_swing_up_within_100_trials():
     scan = mass_scan(agent, base, np.array([1.0, 1.1, 5.0]))
     assert scan["swings_up"][0] and not scan["swings_up"][2]         # 5 kg: gravity's torque is 49 N m
     assert scan["max_m_contiguous"] >= 1.0 and scan["max_m_any"] >= scan["max_m_contiguous"]
+    # with each pendulum's own input gain: at the 1 kg learned on it is the same controller;
+    # the agent itself keeps the gain it learned with
+    true = mass_scan(agent, base, np.array([1.0, 1.1, 5.0]), true_gain=True)
+    assert true["swings_up"][0] and not true["swings_up"][2] and agent.params.g == 1.0
 
 
 def test_a_robust_learner_learns_with_its_disturber():
