@@ -16,6 +16,7 @@ the newest session under --out from its last checkpoint.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from standup.config import default_path
+from standup.daemon.cli.common import count
 from standup.daemon.cli.view import DEMO_OUT
 from standup.daemon.runtime.states import State
 
@@ -47,10 +49,10 @@ def configure(args) -> tuple[Any, Any, Any]:
     Zenoh (a daemon already serving the port would clash), armed at start, the learner
     loaded, files under --out, the noise schedule of --schedule. Raises ConfigError (file and
     key) before anything runs."""
-    from standup.daemon.cli import sim as simcmd
+    from standup.daemon.cli.sim_config import load_sim_config
     from standup.daemon.runtime import service as dmain
 
-    sim, bus = simcmd.load_sim_config(args.sim_config, "loopback", f"standup-demo-{os.getpid()}", "lockstep")
+    sim, bus = load_sim_config(args.sim_config, "loopback", f"standup-demo-{os.getpid()}", "lockstep")
     prep = dmain.prepare(args.config, bus=bus, timing=args.timing)
     out = Path(args.out).resolve()
     c = prep.cfg
@@ -70,6 +72,35 @@ def configure(args) -> tuple[Any, Any, Any]:
                                      trials=args.trials, stop_after_successes=args.successes),
     )
     return dataclasses.replace(prep, cfg=cfg), sim, bus
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the simulated robot, the daemon and the bundled weights: stand-up trials "
+                                    "with on-line learning",
+                       description="Start the simulated robot on a private bus and the daemon with the weights "
+                                   "bundled in the package; run a learning session (stand-up trials with on-line "
+                                   "learning, the daemon's reset in between), one line per trial, a table at the "
+                                   "end, a Rerun recording. Ctrl-C stops it cleanly.")
+    p.add_argument("--out", default=DEMO_OUT, help="directory for the recording and the session (default: %(default)s)")
+    p.add_argument("--trials", type=count(1), default=10, help="trials at most (default: %(default)s)")
+    p.add_argument("--successes", type=count(0), default=3,
+                   help="end at this stand-up; 0: run all the trials (default: %(default)s)")
+    p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: as fast as the machine goes; realtime: the robot's 1 kHz (default: %(default)s)")
+    p.add_argument("--weights", help="weights to start from (default: the bundled config/demo-weights.npz)")
+    p.add_argument("--schedule", choices=("demo", "thesis", "none"), default="demo",
+                   help="exploration noise: demo = sigma 0.05 throughout; thesis = daemon.toml's [learning] "
+                        "(sec. 3.4: sigma 0.3 -> 0.05 over 150 trials); none = sigma 0 (default: %(default)s)")
+    p.add_argument("--frozen", action="store_true",
+                   help="learn nothing: an evaluation of the weights ([learning] learn = false)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the newest session under --out from its last checkpoint")
+    p.add_argument("--max-turnovers", type=count(0), default=1000,
+                   help="times the demo turns a robot lying on its back over by hand (default: %(default)s)")
+    p.add_argument("--config", help="daemon.toml (default: the bundled one)")
+    p.add_argument("--sim-config", help="sim.toml of the simulated robot, e.g. config/sim-real.toml "
+                                        "(default: the bundled one)")
+    p.set_defaults(func=main)
 
 
 class Printer:
@@ -214,7 +245,7 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(args) -> int:
-    from standup.daemon.cli import _logging
+    from standup.daemon.cli.common import setup_logging
     from standup.daemon.remote.server import Services
     from standup.daemon.runtime import service as dmain
     from standup.daemon.sessions.session import prepare_session
@@ -223,7 +254,7 @@ def main(args) -> int:
     from standup.sim_bus.nodes import SimNodes
 
     prep, sim, bus = configure(args)
-    _logging(quiet=True)
+    setup_logging(quiet=True)
     services = Services(prep.cfg, prep.path.parent)              # loads the weights (ConfigError if bad)
     try:
         prepared = prepare_session(services.learner, prep.cfg.learning, "latest" if args.resume else None)

@@ -27,6 +27,8 @@ import time
 import urllib.parse
 from pathlib import Path
 
+from standup.daemon.cli import common
+
 DEMO_OUT = "runs/demo"          # standup demo's default --out
 
 
@@ -102,6 +104,27 @@ def viewer_url(bind: str, web_port: int, data_port: int) -> str:
     host = url_host(bind)
     data = f"rerun+http://{host}:{data_port}/proxy"
     return f"http://{host}:{web_port}/?url={urllib.parse.quote(data, safe='')}"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("view", help="open recordings in the Rerun viewer (or serve them to a browser)",
+                       description="Open .rrd recordings in the Rerun viewer. With no file: the newest .rrd in "
+                                   f"{DEMO_OUT}/ (standup demo's default --out) or in the daemon config's "
+                                   "[telemetry] dir (runs/ with the bundled daemon.toml), relative to the working "
+                                   "directory. Without a display, or with --web, serve the web viewer and the "
+                                   "recordings instead, on 127.0.0.1 unless --bind says otherwise, and print the "
+                                   "URL to open in a browser.")
+    p.add_argument("recordings", nargs="*", help=f".rrd files (default: the newest in {DEMO_OUT}/ or the "
+                                                 "[telemetry] dir)")
+    p.add_argument("--config", help="daemon.toml whose [telemetry] dir is searched (default: the bundled one)")
+    p.add_argument("--web", action="store_true", help="serve the web viewer (headless machines)")
+    p.add_argument("--bind", type=bind_address, default="127.0.0.1", metavar="ADDR",
+                   help="address the web viewer and the data server listen on (default: %(default)s, this "
+                        "machine only; 0.0.0.0: every interface)")
+    p.add_argument("--web-port", type=common.port, default=9090, help="the web viewer's HTTP port (default: %(default)s)")
+    p.add_argument("--data-port", type=common.port, default=9876,
+                   help="the data server's (gRPC) port (default: %(default)s)")
+    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -17,7 +17,7 @@ import pytest
 
 from standup.config import default_path
 from standup.config.loader import ConfigError
-from standup.daemon.cli.sim import load_sim_config
+from standup.daemon.cli.sim_config import load_sim_config
 from standup.daemon.runtime.config import CalibrationConfig, DaemonConfig, LoopConfig
 from standup.daemon.runtime.loop import RequestError, Spine
 from standup.daemon.runtime.states import State

@@ -121,7 +121,7 @@ def test_penalty_spring_parameters_are_refused_and_nothing_changes(robot_config)
 
 def test_sim_config_chooses_the_engine(tmp_path):
     from standup.config import default_path
-    from standup.daemon.cli.sim import load_sim_config
+    from standup.daemon.cli.sim_config import load_sim_config
     from standup.sim_bus.mujoco_physics import MujocoPhysics
     from standup.sim_bus.physics import Physics
 

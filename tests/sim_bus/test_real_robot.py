@@ -12,7 +12,7 @@ import pytest
 
 from standup.config import default_path
 from standup.config.loader import ConfigError
-from standup.daemon.cli.sim import load_sim_config
+from standup.daemon.cli.sim_config import load_sim_config
 from standup.drivers.bus import BusConfig, open_bus
 from standup.drivers.devices import InterfaceConfig, RobotInterface
 from standup.sim_bus.config import load_robot_config
