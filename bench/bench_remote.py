@@ -39,7 +39,7 @@ from standup.sim_bus.robot import SimRobot
 
 CLIENT = r"""
 import json, sys, time, zenoh
-from standup.daemon.cli.ctl import call, client_config
+from standup.daemon.remote.client import call, client_config
 port, rid, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
 s = zenoh.open(client_config([f"tcp/127.0.0.1:{port}"]))
 call(s, rid, "status")

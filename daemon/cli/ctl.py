@@ -1,4 +1,5 @@
-"""`standup ctl`: a Zenoh client of a running daemon (daemon/remote/REMOTE.md has the key space).
+"""`standup ctl`: the command line of the Zenoh client of a running daemon (daemon/remote/client.py;
+daemon/remote/REMOTE.md has the key space): its flags, the payloads made from them, the output.
 
 Output is for people by default and JSON with --json (one object per reply, one per line for
 `watch`). Exit codes: 0 the daemon said ok, 1 it refused (the error is printed), 3 no reply
@@ -16,41 +17,12 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from standup.daemon.remote.client import NoReply, await_calibration, call, client_config
+
 if TYPE_CHECKING:
     import zenoh
 
 EXIT_OK, EXIT_REFUSED, EXIT_NO_REPLY = 0, 1, 3
-
-
-class NoReply(RuntimeError):
-    """No daemon answered (not running, unreachable, or the query was refused by ACL)."""
-
-
-def client_config(connect: list[str], zenoh_config: str | None = None, user: str | None = None,
-                  password: str | None = None) -> zenoh.Config:
-    """A Zenoh client session config: connect to the daemon's endpoints, no scouting."""
-    import zenoh  # here, not at the top: `standup --help` and the other commands need no Zenoh
-    conf = zenoh.Config.from_file(zenoh_config) if zenoh_config else zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(connect))
-    if user:
-        conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password or ""}))
-    return conf
-
-
-def call(session: zenoh.Session, robot_id: str, name: str, payload: str | dict[str, Any] | None = None,
-         timeout: float = 5.0) -> dict[str, Any]:
-    """Send `cmd/<name>` (or `status`) and return the daemon's decoded reply; NoReply if none."""
-    key = f"standup/{robot_id}/{'status' if name == 'status' else 'cmd/' + name}"
-    body = payload if isinstance(payload, str) or payload is None else json.dumps(payload)
-    for reply in session.get(key, payload=body, timeout=timeout):
-        if reply.ok is not None:
-            return json.loads(reply.ok.payload.to_string())
-        return {"ok": False, "error": f"zenoh error reply: {reply.err.payload.to_string()}"}
-    raise NoReply(f"no reply from {key} within {timeout} s (daemon not running or not reachable, "
-                  f"or access control does not allow this client to query it)")
 
 
 # ---------------------------------------------------------------------- payloads from flags
@@ -157,21 +129,6 @@ def format_calibration(cal: dict[str, Any]) -> str:
     return text
 
 
-def await_calibration(session: zenoh.Session, args: argparse.Namespace, run: int) -> dict[str, Any]:
-    """status polled until calibration run `run` has an outcome (stored, refused, failed); its
-    `calibration` then. NoReply if the daemon stops answering, TimeoutError after --wait s."""
-    t_end = time.monotonic() + args.wait
-    while True:
-        cal = call(session, args.robot_id, "status", None, timeout=args.timeout).get("status", {}).get("calibration", {})
-        last = cal.get("last") or {}
-        if last.get("run") == run and last.get("outcome") != "measuring":
-            return cal
-        if time.monotonic() > t_end:
-            raise TimeoutError(f"calibrate: run {run} has no outcome after {args.wait:g} s "
-                               f"(standup ctl status shows it once it has)")
-        time.sleep(0.5)
-
-
 def format_reply(name: str, r: dict[str, Any]) -> str:
     if not r.get("ok"):
         return f"{name}: refused: {r.get('error')}"
@@ -270,7 +227,7 @@ def ask(args: argparse.Namespace, name: str, payload: str | dict[str, Any] | Non
         print(json.dumps(reply) if args.json else format_reply(name, reply), flush=True)
         if args.ctl == "calibrate" and reply.get("ok") and args.wait > 0:
             try:
-                cal = await_calibration(session, args, reply["run"])
+                cal = await_calibration(session, args.robot_id, reply["run"], args.wait, timeout=args.timeout)
             except (NoReply, TimeoutError) as e:
                 return no_reply(str(e))
             stored = cal["last"]["outcome"] == "stored"

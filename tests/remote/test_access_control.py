@@ -50,7 +50,7 @@ def test_a_viewer_cannot_forge_faults_status_or_liveliness(served, tmp_path):
 
     import zenoh
 
-    from standup.daemon.cli.ctl import client_config
+    from standup.daemon.remote.client import client_config
 
     conf = acl_config(tmp_path)
     s = served(zenoh_config=conf)

@@ -17,7 +17,7 @@ import zenoh
 
 from standup.config import default_path
 from standup.daemon.cli import build_parser
-from standup.daemon.cli.ctl import call, client_config
+from standup.daemon.remote.client import call, client_config
 from standup.daemon.remote.server import Remote, open_session
 from standup.daemon.runtime.config import ZenohConfig
 from standup.daemon.runtime.states import State

@@ -15,7 +15,7 @@ import random
 import pytest
 import zenoh
 
-from standup.daemon.cli.ctl import client_config
+from standup.daemon.remote.client import client_config
 from standup.daemon.remote.commands import COMMANDS, MAX_PAYLOAD
 from standup.daemon.runtime.states import State
 

@@ -10,7 +10,7 @@ import time
 
 import zenoh
 
-from standup.daemon.cli.ctl import client_config
+from standup.daemon.remote.client import client_config
 from standup.daemon.runtime.states import State
 from tests.remote.conftest import ctl
 
@@ -20,7 +20,7 @@ SEQ = "--sequence=-100,20;-140,25;-60,10;0,0"
 # `standup ctl` process per payload).
 CLIENT = """
 import json, sys, zenoh
-from standup.daemon.cli.ctl import call, client_config
+from standup.daemon.remote.client import call, client_config
 port, robot_id, requests = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
 s = zenoh.open(client_config([f"tcp/127.0.0.1:{port}"]))
 for name, payload in requests:

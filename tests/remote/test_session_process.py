@@ -14,8 +14,8 @@ import numpy as np
 import zenoh
 
 from standup.config import default_path
-from standup.daemon.cli.ctl import call, client_config
 from standup.daemon.controllers.learned import LearnerStore
+from standup.daemon.remote.client import call, client_config
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import read_weights, save_weights
 from tests.daemon.test_process import edit_toml
