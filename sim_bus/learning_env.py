@@ -8,6 +8,11 @@ the task rules, judging every tick from kinematics on the estimate, decide the t
 `one_joint` is the robot of sec. 3.3.2 (Fig. 3.8): the knee is servoed stiffly to 0 and the
 learner drives the hip alone.
 
+On the builtin engine a servo command's ticks run compiled, in one call per learning step
+(sim_bus.ticks: the sensors, estimator, task rules and servo with the physics step, the same
+numbers as these objects' Python methods, whose state it reads and writes back); why: per tick,
+the Python calls cost as much as the learners' step. `compiled = False` runs them in Python.
+
 A `TorqueCommand` (the plain actor-critic of sec. 3.3.3) is applied as torques, no servo. Its
 `hip_range` is a software stop in the motor command: beyond the range, the one-sided
 spring-damper of the robot's mechanical stops ([joint_stops], 300 N m/rad, 3 N m s/rad) on the
@@ -28,12 +33,18 @@ import numpy as np
 
 from standup.drivers.estimator import StateEstimator
 from standup.drivers.kinematics import Kinematics
-from standup.learning.episode import Command, DisturbedServoCommand, Observation, TorqueCommand, knee_lock_torque
+from standup.learning.episode import Command, DisturbedServoCommand, Observation, ServoCommand, TorqueCommand, knee_lock_torque
 from standup.learning.rewards import servo_joint_torque
-from standup.learning.task import TaskRules
+from standup.learning.task import Outcome, TaskRules
 from standup.learning.trial import TrialStepper
+from standup.sim_bus import ticks
 from standup.sim_bus.config import RobotConfig, load_robot_config
+from standup.sim_bus.physics import Physics
 from standup.sim_bus.robot import SERVO_B, SERVO_K, SimRobot, Snapshot
+from standup.sim_bus.sensors import SensorSample
+
+_OUTCOMES = (None, Outcome.STOOD, Outcome.FELL, Outcome.JUMPED)       # sim_bus.ticks' codes
+_CODES = {o: float(i) for i, o in enumerate(_OUTCOMES)}
 
 
 @dataclass(frozen=True)
@@ -112,6 +123,10 @@ START_HOLD_S = 1.0
 
 
 class SimLearningEnv:
+    #: Run a servo command's ticks compiled (sim_bus.ticks; the builtin engine); False: in
+    #: Python, tick by tick (the same numbers, tests/sim_bus/test_ticks.py).
+    compiled = True
+
     def __init__(self, robot_config: RobotConfig | None = None, seed: int = 0, one_joint: bool = False,
                  learning_dt: float = 0.01, rules: TaskRules = TaskRules(),
                  servo_k: float = SERVO_K, servo_b: float = SERVO_B, velocity_cutoff_hz: float = 80.0,
@@ -138,6 +153,7 @@ class SimLearningEnv:
         self.estimator = StateEstimator(self.dt, self.cfg.sensors.encoder.counts_per_rev, velocity_cutoff_hz)
         self.trial = TrialStepper(self.kin, self.ticks, rules, servo_k, servo_b, self.u_max, one_joint)
         self.k_tick = 0
+        self._f = np.zeros(ticks.SIZE)
 
     def reset(self, start: Snapshot | None = None, rng: np.random.Generator | None = None) -> Observation:
         """A new trial from the lying robot at rest. With `Randomization.start_jitter_deg`, from
@@ -249,6 +265,9 @@ class SimLearningEnv:
             raise RuntimeError("SimLearningEnv.advance: the trial is decided (reset for a new one)")
         trial.hold(c)
         torque = isinstance(c, TorqueCommand)
+        if (self.compiled and not torque and type(self.robot.physics) is Physics
+                and self.robot.sensors._pitch_f is not None):
+            return self._advance_compiled(c)
         w = (c.hip_disturbance, c.knee_disturbance) if isinstance(c, DisturbedServoCommand) else (0.0, 0.0)
         ph = self.robot.physics
         est = self._estimate()
@@ -261,3 +280,79 @@ class SimLearningEnv:
             obs = trial.observe(est, ph.t)
             if obs is not None:
                 return obs
+
+    def _advance_compiled(self, c: ServoCommand) -> Observation:
+        """`advance`'s ticks under a servo command in one compiled call (sim_bus.ticks, the same
+        numbers as the Python path): the objects' state goes in, and comes back out."""
+        trial, judge, kin = self.trial, self.trial.judge, self.kin
+        ph, sensors, est = self.robot.physics, self.robot.sensors, self.estimator
+        hip, knee, rules, d = est.hip, est.knee, judge.rules, judge._readings
+        theta, s_lat, c_lat = judge._theta_m, self.latency[0], self.latency[1]
+        w = (c.hip_disturbance, c.knee_disturbance) if isinstance(c, DisturbedServoCommand) else (0.0, 0.0)
+        nan = math.nan
+        f = self._f
+        f[:] = (
+            c.hip_goal, c.knee_goal, c.hip_feedback, c.knee_feedback, w[0], w[1], trial.k, trial.b, trial.u_max,
+            trial.one_joint,
+            ph.t, ph.dt, ph.substeps, ph.params.torque_limit, ph.tau_applied[0], ph.tau_applied[1],
+            sensors._pitch_f, sensors._rate_f, sensors.alpha, sensors.pitch_noise, sensors.pitch_bias,
+            sensors.rate_noise, sensors.rate_bias, sensors.hip_offset, sensors.knee_offset,
+            sensors.cfg.encoder.counts_per_rev, sensors._i,
+            est.rad_per_count, est.hip_offset, est.knee_offset, est.pitch_bias, hip.dt,
+            hip._a1, hip.tau, nan if hip.k_last is None else hip.k_last, hip.angle_last, hip.rate, hip.samples,
+            knee._a1, knee.tau, nan if knee.k_last is None else knee.k_last, knee.angle_last, knee.rate,
+            knee.samples,
+            est.pitch, est.pitch_rate, est.pitch_samples, self.k_tick,
+            s_lat, c_lat, len(self._samples), len(self._torques),
+            trial._since, trial.period, trial._t0,
+            rules.risen_theta_m, rules.upright_theta_m, rules.hold_time, rules.max_airborne, rules.lift_height,
+            rules.debounce, kin.contact_height,
+            judge.risen, judge._hip_up, judge._head_up,
+            d[0].value, d[1].value, d[2].value, d[3].value, d[4].value, d[5].value,
+            *(nan if r._since is None else r._since for r in d),
+            theta.turns, nan if theta._last is None else theta._last,
+            nan if judge._airborne_since is None else judge._airborne_since,
+            nan if judge._upright_since is None else judge._upright_since, _CODES[judge.outcome],
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        samples = np.zeros((s_lat + 1, 4))
+        for i, smp in enumerate(self._samples):
+            samples[i] = (smp.hip_counts, smp.knee_counts, smp.pitch, smp.pitch_rate)
+        torques = np.zeros((c_lat + 1, 2))
+        for i, tau in enumerate(self._torques):
+            torques[i] = tau
+        while ticks.run(f, ph._state, ph._contact_rows, ph._geometry, ph._bodies, ph._params, kin._chain,
+                        kin._frames, sensors.block, samples, torques) == ticks.NEED_NOISE:
+            sensors.next_block()
+            f[ticks.IX["noise_i"]] = 0.0
+        (_, _, _, _, _, _, _, _, _, _,
+         ph.t, _, _, _, tau_h, tau_k,
+         sensors._pitch_f, sensors._rate_f, _, _, _, _, _, _, _, _, noise_i,
+         _, _, _, _, _,
+         _, _, hip_k, hip.angle_last, hip.rate, hip_n,
+         _, _, knee_k, knee.angle_last, knee.rate, knee_n,
+         est.pitch, est.pitch_rate, pitch_n, k_tick,
+         _, _, n_samples, n_torques,
+         since, _, _,
+         _, _, _, _, _, _, _,
+         risen, hip_up, head_up, v0, v1, v2, v3, v4, v5, s0, s1, s2, s3, s4, s5,
+         turns, theta_last, airborne, upright, outcome,
+         theta_m, head, hip_height, *above) = f.tolist()
+        ph.tau_applied = (tau_h, tau_k)
+        sensors._i = int(noise_i)
+        hip.k_last, hip.samples = int(hip_k), int(hip_n)
+        knee.k_last, knee.samples = int(knee_k), int(knee_n)
+        est.pitch_samples, self.k_tick, trial._since = int(pitch_n), int(k_tick), int(since)
+        if s_lat:
+            self._samples = deque(SensorSample(int(r[0]), int(r[1]), float(r[2]), float(r[3]))
+                                  for r in samples[:int(n_samples)])
+        if c_lat:
+            self._torques = deque((float(r[0]), float(r[1])) for r in torques[:int(n_torques)])
+        judge.risen, judge._hip_up, judge._head_up = risen != 0.0, hip_up != 0.0, head_up != 0.0
+        for r, v, t in zip(d, (v0, v1, v2, v3, v4, v5), (s0, s1, s2, s3, s4, s5)):
+            r.value, r._since = v != 0.0, None if math.isnan(t) else t
+        theta.turns, theta._last = int(turns), None if math.isnan(theta_last) else theta_last
+        judge._airborne_since = None if math.isnan(airborne) else airborne
+        judge._upright_since = None if math.isnan(upright) else upright
+        judge.outcome = trial.outcome = _OUTCOMES[int(outcome)]
+        kin._above = above
+        return trial._observation(est.estimate(self.k_tick), ph.t, (theta_m, head, hip_height))

@@ -57,6 +57,8 @@ class SensorModel:
         self.rate_noise = math.radians(inc.rate_noise_deg_s)
         self.rate_bias = math.radians(inc.rate_bias_deg_s)
         self.hip_offset, self.knee_offset = (math.radians(d) for d in cfg.encoder.zero_offset_deg)
+        # the block as drawn (the compiled ticks read it, sim_bus.ticks) and as floats
+        self.block = np.zeros(0)
         self._noise: list[float] = []
         self._i = 0
         self._pitch_f: float | None = None
@@ -71,12 +73,17 @@ class SensorModel:
         """Draw the noise from `rng` from now on (the block drawn before is dropped): trials
         that are to be compared on the same robot see the same noise too."""
         self.rng = rng
-        self._noise, self._i = [], 0
+        self.block, self._noise, self._i = np.zeros(0), [], 0
+
+    def next_block(self) -> None:
+        """Draw the next block of normal draws (the last one is used up)."""
+        self.block = self.rng.standard_normal(_BLOCK)
+        self._noise, self._i = self.block.tolist(), 0
 
     def _normal_pair(self) -> tuple[float, float]:
         i = self._i
         if i + 2 > len(self._noise):
-            self._noise = self.rng.standard_normal(_BLOCK).tolist()
+            self.next_block()
             i = 0
         self._i = i + 2
         return self._noise[i], self._noise[i + 1]
