@@ -188,7 +188,8 @@ class TDCritic:
 
     def value(self, x: ArrayLike) -> float:
         """V(x), in reward units x seconds."""
-        return float(self.net.output(x)[0])
+        net = self.net
+        return net.value0(net._check_x(x))
 
     def reset(self, x0: ArrayLike) -> None:
         """Start a trial at x0: traces to zero and V_bar(0) = V(x(0)) (Appendix D, step 1)."""
@@ -367,7 +368,8 @@ class ActorCritic:
                  if self._linear_on else action.f)
         delta = self.critic.update(x, r, x_next, terminal_value)
         exploration = action.sigma * action.noise
-        self.actor.weights[:] += p.alpha_a * delta * np.outer(b_actor, exploration)
+        # np.outer's products, without its ravel and reshape
+        self.actor.weights[:] += p.alpha_a * delta * (b_actor[:, None] * exploration)
         # an allocated unit takes the network's own output there (see the module doc)
         self.actor.maybe_allocate(x, f_net, error=abs(delta))
         return delta

@@ -199,6 +199,7 @@ class Module:
 
     def __init__(self, goal: np.ndarray, ac: ActorCritic) -> None:
         self.goal = goal                 # the sub-goal posture X, rad
+        self.goal_floats = tuple(goal.tolist())
         self.ac = ac
         self.desired_rates: np.ndarray | None = None
 
@@ -262,10 +263,10 @@ class HierarchicalAgent:
                 self.modules[cell] = m
         return m
 
-    def _reached(self, posture: np.ndarray, dist: float) -> bool:
+    def _reached_at(self, obs: Observation, dist: float) -> bool:
         """Is the current sub-goal achieved (sec. 3.2.3, or its grid cell: see `reach`)?"""
         if self.params.reach == "cell" and self.route is None:
-            return self.grid.cell(posture) == self.goal_cell
+            return self.grid.cell(self.posture(obs)) == self.goal_cell
         return dist < self.reach
 
     def time_limit(self) -> float:
@@ -367,10 +368,10 @@ class HierarchicalAgent:
         return cmd
 
     def _command(self, feedback: np.ndarray) -> ServoCommand:
-        g = self.current.goal
+        g = self.current.goal_floats
         if self.params.one_joint:
-            return ServoCommand(float(g[1]), 0.0, float(feedback[0]), 0.0)
-        return ServoCommand(float(g[1]), float(g[2]), float(feedback[0]), float(feedback[1]))
+            return ServoCommand(g[1], 0.0, feedback.item(0), 0.0)
+        return ServoCommand(g[1], g[2], feedback.item(0), feedback.item(1))
 
     def step(self, obs: Observation) -> ServoCommand | None:
         """The robot after one learning step; the next command, or None when the trial is
@@ -394,9 +395,12 @@ class HierarchicalAgent:
             return self._act(obs)
         x_prev, a = self._last
         x = self.lower_state(obs)
-        posture = self.posture(obs)
-        dist = math.dist(posture.tolist(), self.current.goal.tolist())
-        if not holding and self._reached(posture, dist):
+        ox = obs.x
+        # |theta - U| from floats (posture's values); the array only when a test needs it
+        dist = math.dist((obs.theta_m, ox.item(1)) if p.one_joint else (obs.theta_m, ox.item(1), ox.item(2)),
+                         self.current.goal_floats)
+        if not holding and self._reached_at(obs, dist):
+            posture = self.posture(obs)
             rates = self.rates(obs)
             memory = self.current.desired_rates
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)

@@ -100,9 +100,13 @@ class INGnet:
         self._scales = np.zeros((self.n_inputs, capacity))
         self._s2 = np.zeros((self.n_inputs, capacity))
         self._s2c = np.zeros((self.n_inputs, capacity))
+        self._s2c2 = np.zeros((self.n_inputs, capacity))
         self._k0 = np.zeros(capacity)
         self._weights = np.zeros((capacity, n_outputs))
         self._n_units = 0
+        self._shape = (self.n_inputs,)
+        # views of the live units' s^2 c, s^2 and k0 (A.2's terms), renewed by an allocation
+        self._live = (self._s2c2[:, :0], self._s2[:, :0], self._k0[:0])
         # The last (x, units) evaluated, its largest log-activation and its normalized
         # activations: a learning step asks for the same x several times (value, traces,
         # output, A.3), and the basis depends only on x and the units, not on the weights.
@@ -155,16 +159,24 @@ class INGnet:
         memo = self._memo
         if memo is not None and memo[1] == k and memo[0] == key:
             return memo[2], memo[3]
-        log_a = 2.0 * (x @ self._s2c[:, :k]) - (x * x) @ self._s2[:, :k] - self._k0[:k]
+        s2c2, s2, k0 = self._live
+        # 2 s^2 c is stored doubled: scaling by 2 is exact, so x @ (2 s^2 c) is 2 (x @ s^2 c)
+        # bit for bit, one array operation fewer; the rest in place, the same operations
+        log_a = x @ s2c2
+        log_a -= (x * x) @ s2
+        log_a -= k0
         # Subtracting the largest log-activation keeps the ratio A.1 exact where every a_k
         # underflows to 0 (far from all centres), instead of giving 0/0.
         top = log_a.max()
-        e = np.exp(log_a - top)
-        b = e / e.sum()
-        self._memo = (key, k, top, b)
-        return top, b
+        log_a -= top
+        e = np.exp(log_a, out=log_a)
+        e /= e.sum()
+        self._memo = (key, k, top, e)
+        return top, e
 
     def _check_x(self, x: ArrayLike) -> FloatArray:
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == self._shape:
+            return x
         xa = np.asarray(x, dtype=np.float64)
         if xa.shape != (self.n_inputs,):
             raise ValueError(f"INGnet input x: expected shape ({self.n_inputs},), got {xa.shape}")
@@ -194,6 +206,13 @@ class INGnet:
             return np.zeros(self.n_outputs)
         return self._basis(xa)[1] @ self._weights[: self._n_units]
 
+    def value0(self, x: FloatArray) -> float:
+        """y_0(x), the first output as a float, for a float64 x of shape (n_inputs,) (a
+        learner's own state; `output` checks what it is given)."""
+        if self._n_units == 0:
+            return 0.0
+        return float((self._basis(x)[1] @ self._weights[: self._n_units])[0])
+
     def gradient(self, x: ArrayLike) -> FloatArray:
         """dy/dx, shape (n_outputs, n_inputs), in output units per state unit.
 
@@ -222,11 +241,11 @@ class INGnet:
         """
         xa = self._check_x(x)
         target = np.asarray(y_hat, dtype=np.float64).reshape(-1)
-        if target.shape != (self.n_outputs,) or not np.isfinite(target).all():
+        if target.shape != (self.n_outputs,) or not all(map(math.isfinite, target.tolist())):
             raise ValueError(
                 f"INGnet y_hat: expected {self.n_outputs} finite values, got {np.asarray(y_hat)}"
             )
-        if not np.isfinite(xa).all():
+        if not all(map(math.isfinite, xa.tolist())):
             raise ValueError(f"INGnet input x: expected finite values, got {xa}")
         if self._n_units == 0:
             a_max = 0.0
@@ -249,11 +268,13 @@ class INGnet:
         self._centres[:, k], self._scales[:, k], self._weights[k] = c, s, w
         s2 = s * s
         self._s2[:, k], self._s2c[:, k], self._k0[k] = s2, s2 * c, float(s2 @ (c * c))
+        self._s2c2[:, k] = 2.0 * self._s2c[:, k]
         self._n_units = k + 1
+        self._live = (self._s2c2[:, : k + 1], self._s2[:, : k + 1], self._k0[: k + 1])
 
     def _grow(self) -> None:
         k = self._n_units
-        for name in ("_centres", "_scales", "_s2", "_s2c"):
+        for name in ("_centres", "_scales", "_s2", "_s2c", "_s2c2"):
             old = getattr(self, name)
             new = np.zeros((old.shape[0], 2 * old.shape[1]))
             new[:, :k] = old[:, :k]
