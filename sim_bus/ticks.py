@@ -20,8 +20,10 @@ results are the same bit for bit (tests/sim_bus/test_ticks.py runs both side by 
 records of tests/learning/test_records_reference.py go through this path). Why bit for bit: the
 stand-up's outcome is chaotic in small changes (docs/DESIGN.md).
 
-State passes as one float array `f` (the indices below; integers, booleans and "None" are
-floats there: exact for tick counts below 2^53, NaN for None) beside the physics' own arrays.
+The functions have explicit signatures, so numba compiles them at import (or loads its cache),
+never in the middle of a run, as sim_bus.planar. State passes as one float array `f` (the
+indices below; integers, booleans and "None" are floats there: exact for tick counts below
+2^53, NaN for None) beside the physics' own arrays.
 """
 
 from __future__ import annotations
@@ -76,24 +78,28 @@ SIZE = len(_NAMES)
  _T0, _RISEN_TM, _UPRIGHT_TM, _HOLD, _MAXAIR, _LIFT, _DEB, _CONTACT_H, _RISEN, _HIPUP, _HEADUP, _DV, _, _, _,
  _, _, _DS, _, _, _, _, _, _TURNS, _TLAST, _AIR, _UPR, _OUT, _TM, _HEAD, _HIPH, _ABOVE, _, _, _, _) = range(SIZE)
 
+_F64 = "float64"
+_VEC = "float64[::1]"
+_MAT = "float64[:, ::1]"
+
 #: What `run` returns: the learner is due (or the rules decided the trial); the sensors' block
 #: of normal draws is used up (draw the next, then call again).
 DUE, NEED_NOISE = 0, 1
 
-@njit(cache=True)
+@njit(f"{_F64}({_F64}, {_F64}, {_F64}, {_F64}, {_F64}, {_F64}, {_F64})", cache=True)
 def _servo(goal: float, angle: float, rate: float, feedback: float, k: float, b: float, u_max: float) -> float:
     """learning.rewards.servo_joint_torque (eq. 3.18), N m."""
     a = (k * (goal - angle) - b * rate) / u_max + feedback
     return u_max * (2.0 / math.pi) * math.atan(0.5 * math.pi * a)
 
 
-@njit(cache=True)
+@njit(f"{_F64}({_F64}, {_F64})", cache=True)
 def _knee_lock(knee: float, knee_rate: float) -> float:
     """learning.episode.knee_lock_torque (KNEE_LOCK_K 300 N m/rad, KNEE_LOCK_B 6 N m s/rad)."""
     return -300.0 * knee - 6.0 * knee_rate
 
 
-@njit(cache=True)
+@njit(f"void({_VEC}, int64, {_F64}, {_F64})", cache=True)
 def _dirty(f: np.ndarray, base: int, k: float, angle: float) -> None:
     """drivers.estimator.DirtyDerivative.update on f[base:base + 6] = a1, tau, k_last, angle,
     rate, samples."""
@@ -109,7 +115,7 @@ def _dirty(f: np.ndarray, base: int, k: float, angle: float) -> None:
     f[base + 5] += 1.0
 
 
-@njit(cache=True)
+@njit(f"boolean({_VEC}, int64, {_F64}, boolean)", cache=True)
 def _debounced(f: np.ndarray, i: int, t: float, raw: bool) -> bool:
     """learning.task.Debounced.update of reading i."""
     value = f[_DV + i] != 0.0
@@ -125,7 +131,7 @@ def _debounced(f: np.ndarray, i: int, t: float, raw: bool) -> bool:
     return value
 
 
-@njit(cache=True)
+@njit(f"{_F64}({_VEC}, {_F64}, {_F64}, boolean, boolean, boolean, boolean, boolean, boolean)", cache=True)
 def _judge(f: np.ndarray, t: float, theta_m: float, foot: bool, knee: bool, hip: bool, head: bool,
            hip_clear: bool, head_clear: bool) -> float:
     """learning.task.TrialJudge.update with `clear` given; the outcome code."""
@@ -169,7 +175,7 @@ def _judge(f: np.ndarray, t: float, theta_m: float, foot: bool, knee: bool, hip:
     return f[_OUT]
 
 
-@njit(cache=True)
+@njit(f"int64({_VEC}, {_VEC}, {_MAT}, {_MAT}, {_MAT}, {_VEC}, {_MAT}, {_MAT}, {_VEC}, {_MAT}, {_MAT})", cache=True)
 def run(f: np.ndarray, state: np.ndarray, contacts: np.ndarray, geometry: np.ndarray, bodies: np.ndarray,
         params: np.ndarray, chain: np.ndarray, frames: np.ndarray, noise: np.ndarray, samples: np.ndarray,
         torques: np.ndarray) -> int:
