@@ -381,6 +381,37 @@ def describe(env, theta: np.ndarray, route, p: SearchParams, seeds: int = 10) ->
             "worst_miss": max(r["miss"] for r in rows), "runs": rows}
 
 
+def robustness(theta: np.ndarray, route, p: SearchParams, draws: int = 20,
+               knot_sigmas_deg: tuple[float, ...] = (0.5, 1.0, 2.0, 5.0), jitter_deg: float = 3.0) -> dict:
+    """How much room a found controller leaves (how hard a learner would find it): the share of
+    `draws` trials that pass `route` within 10 deg and stand (i) from starts like the daemon's
+    reset (the joints' goals up to `jitter_deg` off, then straight: sim_bus.learning_env), and
+    (ii) with the goal knots perturbed by Gaussian noise of each spread (deg, every knot its
+    own draw: a learner's exploration and its errors), from the settled start."""
+    from standup.sim_bus.learning_env import Randomization, SimLearningEnv
+
+    def count(rollouts) -> dict:
+        stood = passed = 0
+        for r in rollouts:
+            miss = best_route(r.path)[0] if route is None else route_miss(r.path, route)[0]
+            stood += r.outcome == Outcome.STOOD.value
+            passed += r.outcome == Outcome.STOOD.value and miss < REACH_DEG
+        return {"stood": stood, "passed_and_stood": passed}
+
+    jit = SimLearningEnv(seed=0, randomization=Randomization(start_jitter_deg=jitter_deg))
+    res = {"draws": draws, "start_jitter_deg": jitter_deg,
+           "jittered_starts": count(run(jit, theta, route, s, p) for s in range(draws))}
+    env = SimLearningEnv(seed=0)
+    rng = np.random.default_rng(7)
+    knots = np.zeros_like(theta)
+    if p.controller == "open":
+        knots[:2 * (N_KNOTS + N_HOLD_KNOTS)] = 1.0
+    res["knots_perturbed"] = {
+        str(sig): count(run(env, theta + sig * knots * rng.standard_normal(theta.size), route, s, p)
+                        for s in range(draws)) for sig in knot_sigmas_deg}
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     from standup.sim_bus.learning_env import SimLearningEnv
 
@@ -400,6 +431,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--init-field", default="best_theta", choices=("best_theta", "mean"),
                     help="which of --init-from's controllers: its best, or its search's mean")
     ap.add_argument("--tag", default="", help="a suffix of the searches' names (another start)")
+    ap.add_argument("--robustness", action="store_true",
+                    help="also measure each search's room (`robustness`): jittered starts, perturbed knots")
     ap.add_argument("--runs", default=str(HERE / "runs" / "grid_paths"))
     ap.add_argument("--out", default=str(HERE / "results" / "grid_paths.json"))
     a = ap.parse_args(argv)
@@ -456,6 +489,8 @@ def main(argv: list[str] | None = None) -> int:
                 "best_theta": [round(float(v), 3) for v in theta],
                 "wall_s_this_call": round(time.perf_counter() - t0, 1),
             }
+            if a.robustness:
+                results["searches"][key]["robustness"] = robustness(theta, route, p)
             # another process may have written other searches meanwhile: keep them
             if out_path.exists():
                 others = json.loads(out_path.read_text()).get("searches", {})

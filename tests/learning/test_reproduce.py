@@ -34,10 +34,13 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.hip_range_deg == (-150.0, 0.0)
         return
     assert isinstance(agent, HierarchicalAgent)
-    if exp in ("E6", "E7"):
+    if exp in ("E6", "E6b", "E7"):
         p = agent.params
         assert (p.upper, p.hold_learning, p.qlambda.lam, p.fall_reward, p.reach_deg) == ("smdp", True, 0.0, -1.0, 10.0)
         assert p.actor_critic.alpha_l > 0.0 and not cfg.one_joint
+        # E6b: every option learns 4.41's term on every angle and rate; E6, E7 the final's on the pitch
+        b6 = exp == "E6b"
+        assert (p.linear_modules, p.actor_critic.linear_inputs) == (("all", "all") if b6 else ("final", "pitch"))
         assert agent.q.q.any() == (exp == "E7")          # E7: seeded by the teacher's via-points
         return
     if exp == "E7r":
