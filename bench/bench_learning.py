@@ -29,7 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from standup.daemon.training.train import load_train_config
+try:
+    from standup.daemon.training.train import load_train_config
+except ImportError:   # a --baseline-rev from before daemon/ had its sub-packages (before ae79221)
+    from standup.daemon.traincmd import load_train_config
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.trainer import run_trial
 from standup.sim_bus.learning_env import SimLearningEnv
