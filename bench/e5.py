@@ -159,9 +159,12 @@ def summarise(runs: list[tuple[int, Path]], needed: int, max_trials: int) -> dic
                     "fallbacks": sum(1 for r in rows if (r.get("guard") or {}).get("event") == "fallback"),
                     "turnovers": demo.get("turnovers"), "wall_s": demo.get("wall_s"),
                     "finished": (demo.get("end") or {}).get("outcome") in FINISHED})
-    reached = [r for r in per if r["trial_of_5th"] is not None]
-    return {"runs": per, "of_runs": len(per), f"runs_reaching_{needed}_within_{max_trials}": len(reached),
-            "runs_with_a_stand_up": sum(r["stand_ups"] > 0 for r in per),
+    # the counts are over finished runs; a run begun and not finished is listed, not counted
+    done = [r for r in per if r["finished"]]
+    reached = [r for r in done if r["trial_of_5th"] is not None]
+    return {"runs": per, "of_runs": len(done), f"runs_reaching_{needed}_within_{max_trials}": len(reached),
+            "runs_with_a_stand_up": sum(r["stand_ups"] > 0 for r in done),
+            "unfinished_seeds": [r["seed"] for r in per if not r["finished"]],
             "mean_trials_to_5th": round(float(np.mean([r["trial_of_5th"] for r in reached])), 1) if reached else None}
 
 
@@ -265,8 +268,11 @@ def main() -> int:
             if i == 0:
                 jobs += [(job, (sources[s], d, FROZEN_TRIALS, 0, REFERENCES[name], True))
                          for name, ref_runs in refs.items() for s, d in ref_runs]
-        for r in robots:
-            jobs += [(job, (scratch[i], d, a.trials, a.successes, ROBOTS[r], False)) for i, d in runs[r]["scratch"]]
+        # scratch seed by seed across the robots, so that a run cut short leaves both robots
+        # with as many finished runs, give or take one
+        for i in range(n_scratch):
+            jobs += [(job, (scratch[i], runs[r]["scratch"][i][1], a.trials, a.successes, ROBOTS[r], False))
+                     for r in robots]
         with ThreadPoolExecutor(a.workers) as pool:
             for line in pool.map(lambda j: j[0](*j[1]), jobs):
                 print(line, flush=True)
