@@ -12,7 +12,7 @@
   is at the noise floor with a quarter of 40 Hz's delay. A missing sample (a SYNC counter gap)
   widens the difference's time base instead of producing a spike.
 - Pitch theta0 and pitch rate straight from the inclinometer.
-- A robot's calibration (daemon/calibration.py), once set: each encoder's zero offset is
+- A robot's calibration (daemon/sessions/calibration.py), once set: each encoder's zero offset is
   subtracted from its angle (theta_j = counts * 2 pi / counts_per_rev - offset_j) and the
   inclinometer's bias at rest from the pitch (theta0 = reading - bias); the rates are
   unchanged (a constant offset has no rate).

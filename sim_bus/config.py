@@ -77,7 +77,7 @@ class Encoder:
     """counts_per_rev: counts per joint revolution. zero_offset_deg: [hip, knee], deg: what the
     encoder reports when the joint is straight (a zero set off when it was mounted), added to
     every true angle. Optional in robot.toml (absent: 0, 0, the encoders zeroed as modelled):
-    the daemon's calibration (daemon/calibration.py) measures and removes it."""
+    the daemon's calibration (daemon/sessions/calibration.py) measures and removes it."""
 
     counts_per_rev: int = bounded(16, 2**24)
     zero_offset_deg: tuple[float, float] = bounded(-30.0, 30.0, default=(0.0, 0.0))

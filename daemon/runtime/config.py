@@ -118,7 +118,7 @@ class LearningConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    """The robot's calibration (daemon/calibration.py): encoder zero offsets homed against the
+    """The robot's calibration (daemon/sessions/calibration.py): encoder zero offsets homed against the
     mechanical stops and the inclinometer's bias at rest, measured by cmd/calibrate, kept in
     `file` and applied by the estimator from start-up on."""
 

@@ -69,7 +69,7 @@ class Spine:
         self.controller: Controller = initial_controller(cfg)
         self._requests: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
         self.last: TickSnapshot | None = None
-        # `status`'s "calibration" (daemon/calibration.py replaces it whole, never mutates it)
+        # `status`'s "calibration" (daemon/sessions/calibration.py replaces it whole, never mutates it)
         self.calibration: dict[str, Any] = {"state": "uncalibrated"}
         # Called with each tick's snapshot at the end of tick(), on the control thread: each
         # must be O(1) and non-blocking (a bounded-queue append), and must not raise.

@@ -58,7 +58,7 @@ class Safety:
         self.missing = {"hip encoder": 0, "knee encoder": 0, "inclinometer": 0}
         self._missing_all = dict(self.missing)      # late ticks included
         self.estop_latched = False
-        self.stop_push = 0.0              # N m let through past the soft limit (daemon/calibration.py)
+        self.stop_push = 0.0              # N m let through past the soft limit (daemon/sessions/calibration.py)
         self.soft_limit_hits = 0
         self.saturations = 0
         self.host_late_ticks = 0          # ticks a missing frame was not counted: the host was late

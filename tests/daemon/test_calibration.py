@@ -1,4 +1,4 @@
-"""The robot's calibration through the bus (daemon/calibration.py): the two perturbed robots of
+"""The robot's calibration through the bus (daemon/sessions/calibration.py): the two perturbed robots of
 the transfer test (config/sim-real.toml's robot-real.toml, config/sim-other.toml's
 robot-other.toml, each with its inclinometer bias, latencies and, on the second, one frame in a
 hundred lost), given encoder zero offsets here, are homed against their stops by the daemon;

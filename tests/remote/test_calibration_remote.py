@@ -1,4 +1,4 @@
-"""cmd/calibrate over Zenoh from `standup ctl` in another process (daemon/calibration.py): refused
+"""cmd/calibrate over Zenoh from `standup ctl` in another process (daemon/sessions/calibration.py): refused
 outside ARMED, then run on the simulated robot through the bus, its outcome waited for and
 printed, stored, applied and shown in `status`. Real parts: Zenoh on loopback, the ctl process,
 the loopback python-can bus and the simulated robot's nodes."""
