@@ -1,8 +1,9 @@
 """The robot's calibration through the bus (daemon/sessions/calibration.py): the two perturbed robots of
-the transfer test (config/sim-real.toml's robot-real.toml, config/sim-other.toml's
-robot-other.toml, each with its inclinometer bias, latencies and, on the second, one frame in a
-hundred lost), given encoder zero offsets here, are homed against their stops by the daemon;
-the offsets and the bias it finds, stores and applies are checked against the simulator's.
+the transfer test as they are configured (config/sim-real.toml's robot-real.toml,
+config/sim-other.toml's robot-other.toml, each with its encoders' zero offsets, inclinometer
+bias, latencies and, on the second, one frame in a hundred lost) are homed against their stops
+by the daemon; the offsets and the bias it finds, stores and applies are checked against the
+simulator's.
 Real parts: the loopback python-can bus, the simulated robot's nodes, the spine in lockstep,
 the calibration file on disk."""
 
@@ -10,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
-import shutil
 
 import pytest
 
@@ -32,31 +31,28 @@ from tests.daemon.conftest import run_ticks
 D = math.pi / 180.0
 #: deg: what the daemon must recover (issue 14: offsets within 0.3 deg, the bias within 0.2)
 OFFSET_TOL, BIAS_TOL = 0.3, 0.2
-#: the perturbed robots' encoder zero offsets (hip, knee), deg, given in copies of their files
-OFFSETS = {"sim-real.toml": (3.0, -2.5), "sim-other.toml": (-2.0, 3.5)}
+#: the perturbed robots: the encoders' zero offsets are their robot files' own
+PERTURBED = ("sim-other.toml", "sim-real.toml")
 
 
-def perturbed(tmp_path, sim_toml: str, offsets: tuple[float, float]):
-    """A copy of `sim_toml` and its robot file with the encoders' zero offsets set."""
-    sim_text = default_path(sim_toml).read_text()
-    robot_name = re.search(r'^robot = "([^"]+)"', sim_text, re.M).group(1)
-    shutil.copy(default_path("robot.urdf"), tmp_path / "robot.urdf")
-    (tmp_path / sim_toml).write_text(sim_text)
-    text = default_path(robot_name).read_text()
-    text, n = re.subn(r"^(counts_per_rev = .*)$", rf"\1\nzero_offset_deg = [{offsets[0]}, {offsets[1]}]", text,
-                      count=1, flags=re.M)
-    assert n == 1
-    (tmp_path / robot_name).write_text(text)
-    return load_sim_config(tmp_path / sim_toml)[0]
+def offsets_of(sim_toml: str) -> tuple[float, float]:
+    """(hip, knee) deg: the robot's [sensors.encoder] zero_offset_deg, as configured."""
+    return load_sim_config(default_path(sim_toml))[0].robot.sensors.encoder.zero_offset_deg
+
+
+@pytest.mark.parametrize("sim_toml", PERTURBED)
+def test_the_perturbed_robots_encoders_are_zeroed_off_by_a_few_degrees_each(sim_toml):
+    hip, knee = offsets_of(sim_toml)
+    assert 1.0 <= abs(hip) <= 5.0 and 1.0 <= abs(knee) <= 5.0 and hip != knee
 
 
 @pytest.fixture
 def daemon(request, tmp_path):
-    """factory(sim_toml, offsets, **calibration changes) -> (spine, sim, runner, calibrator)."""
+    """factory(sim_toml, **calibration changes) -> (spine, sim, runner, calibrator)."""
     made = []
 
-    def factory(sim_toml: str, offsets: tuple[float, float], **changes):
-        sim_cfg = perturbed(tmp_path, sim_toml, offsets)
+    def factory(sim_toml: str, **changes):
+        sim_cfg = load_sim_config(default_path(sim_toml))[0]
         bus = BusConfig(interface="loopback", channel=f"calib-{request.node.name}-{len(made)}")
         nodes = SimNodes(sim_cfg.make_robot(), open_bus(bus), sim_cfg.nodes)
         # The daemon's model is the nominal robot (daemon.toml's robot.toml), as a real robot's.
@@ -94,10 +90,10 @@ def calibrate(spine, runner, cal, watch=None):
 
 # A run is about 41 simulated s (41,000 lockstep ticks): minutes on a busy machine.
 @pytest.mark.timeout(1800)
-@pytest.mark.parametrize("sim_toml", sorted(OFFSETS))
+@pytest.mark.parametrize("sim_toml", PERTURBED)
 def test_calibration_recovers_the_offsets_and_the_bias_through_the_bus(daemon, sim_toml):
-    hip_off, knee_off = OFFSETS[sim_toml]
-    spine, nodes, runner, cal = daemon(sim_toml, (hip_off, knee_off))
+    hip_off, knee_off = offsets_of(sim_toml)
+    spine, nodes, runner, cal = daemon(sim_toml)
     bias = nodes.robot.cfg.sensors.inclinometer.pitch_bias_deg
     before = spine.last.estimate
     truth = nodes.robot.truth()
@@ -135,7 +131,7 @@ def test_calibration_recovers_the_offsets_and_the_bias_through_the_bus(daemon, s
 
 
 def test_calibrate_is_refused_unless_armed_and_lying_at_rest(daemon, tmp_path):
-    spine, nodes, runner, cal = daemon("sim-real.toml", OFFSETS["sim-real.toml"])
+    spine, nodes, runner, cal = daemon("sim-real.toml")
     on_control_thread(spine, spine.disarm)
     with pytest.raises(RequestError, match="needs ARMED"):
         on_control_thread(spine, cal.request)
@@ -152,11 +148,13 @@ def test_calibrate_is_refused_unless_armed_and_lying_at_rest(daemon, tmp_path):
 
 @pytest.mark.timeout(1800)
 def test_an_implausible_measurement_is_refused_naming_what_and_changes_nothing(daemon):
-    # the robot's +3 deg hip offset is beyond a 2 deg bound: measured, refused, nothing stored
-    spine, nodes, runner, cal = daemon("sim-real.toml", OFFSETS["sim-real.toml"], max_offset_deg=2.0)
+    # the robot's hip offset (sim-real: +3 deg) is beyond a bound below it: measured, refused,
+    # nothing stored
+    hip = offsets_of("sim-real.toml")[0]
+    spine, nodes, runner, cal = daemon("sim-real.toml", max_offset_deg=abs(hip) - 1.0)
     _, run, last = calibrate(spine, runner, cal)
     assert last["run"] == run and last["outcome"] == "refused", last
-    assert last["reason"].startswith("hip_offset_deg: 3.") and "max_offset_deg" in last["reason"]
+    assert last["reason"].startswith(f"hip_offset_deg: {hip:.0f}.") and "max_offset_deg" in last["reason"]
     assert not calibration_path(spine.cfg).exists()
     assert (spine.estimator.hip_offset, spine.estimator.knee_offset, spine.estimator.pitch_bias) == (0.0, 0.0, 0.0)
     assert spine.sm.state is State.ARMED and spine.status()["calibration"]["state"] == "uncalibrated"

@@ -150,5 +150,5 @@ def test_robot_real_differs_from_robot_toml_only_where_it_says():
         "contact.friction",
         "sensors.inclinometer.bandwidth_hz", "sensors.inclinometer.pitch_noise_deg",
         "sensors.inclinometer.pitch_bias_deg", "sensors.inclinometer.rate_noise_deg_s",
-        "sensors.inclinometer.rate_bias_deg_s",
+        "sensors.inclinometer.rate_bias_deg_s", "sensors.encoder.zero_offset_deg",
     }
