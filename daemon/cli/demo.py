@@ -9,9 +9,18 @@ the trials, the Rerun recording and the session directory. Ctrl-C (SIGINT) or SI
 it cleanly: the trial in progress is cut short, zero torque, final checkpoint, the table of the
 trials so far, exit 0.
 
-Files under --out (default runs/demo/): standup-<time>.rrd, sessions/<time>/ (daemon/sessions/session.py),
-demo.json (what the run did: trials, stand-ups, turn-overs, how it ended). `--resume` continues
-the newest session under --out from its last checkpoint.
+Files under --out (default runs/demo/): standup-<time>.rrd (not with --no-recording),
+sessions/<time>/ (daemon/sessions/session.py; none with --trials 0), demo.json (what the run
+did: trials, stand-ups, turn-overs, how it ended, the calibration in force: the daemon's
+status "calibration", offsets and bias in deg). `--resume` continues the newest session under
+--out from its last checkpoint.
+
+`--calibrate` first measures the robot's calibration as `standup ctl calibrate` does (the
+daemon's calibration session from lying at rest, daemon/sessions/calibration.py), stores it in
+the calibration file (`--calibration FILE`, else daemon.toml's [calibration] file) and applies
+it, then runs the trials (`--trials 0`: none). A calibration refused or failed ends the demo,
+saying why, exit 1, before any trial. Without it, a calibration file already there is loaded
+at start, as the daemon does.
 """
 
 from __future__ import annotations
@@ -42,6 +51,9 @@ DEMO_SIGMA = 0.05
 # sensors' latency and the estimate of the tick before), or the reset would judge the robot
 # by where it lay before it was turned.
 TURN_OVER_SETTLE_TICKS = 200
+# Ticks `--calibrate` waits, asking again each tick, for the daemon to take the calibration
+# (the robot settling where it starts lying, the estimate becoming valid) before giving up.
+CALIBRATE_WAIT_TICKS = 5000
 
 
 def configure(args) -> tuple[Any, Any, Any]:
@@ -58,6 +70,9 @@ def configure(args) -> tuple[Any, Any, Any]:
     c = prep.cfg
     weights = Path(args.weights).resolve() if args.weights else default_path(DEMO_WEIGHTS)
     learning = c.learning
+    calibration = c.calibration
+    if args.calibration:
+        calibration = dataclasses.replace(calibration, file=str(Path(args.calibration).resolve()))
     if args.schedule != "thesis":
         sigma = DEMO_SIGMA if args.schedule == "demo" else 0.0
         learning = dataclasses.replace(learning, sigma1=sigma, sigma2=sigma, m1=0, m2=1)
@@ -67,9 +82,11 @@ def configure(args) -> tuple[Any, Any, Any]:
         c,
         zenoh=dataclasses.replace(c.zenoh, enabled=False),
         controller=dataclasses.replace(c.controller, arm_on_start=True),
-        telemetry=dataclasses.replace(c.telemetry, dir=str(out)),
+        telemetry=dataclasses.replace(c.telemetry, dir=str(out), enabled=c.telemetry.enabled and not args.no_recording),
+        calibration=calibration,
         learning=dataclasses.replace(learning, weights=str(weights), sessions_dir=str(out / "sessions"),
-                                     trials=args.trials, stop_after_successes=args.successes),
+                                     # --trials 0 (calibrate only) prepares a session it never begins
+                                     trials=max(args.trials, 1), stop_after_successes=args.successes),
     )
     return dataclasses.replace(prep, cfg=cfg), sim, bus
 
@@ -82,7 +99,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "learning, the daemon's reset in between), one line per trial, a table at the "
                                    "end, a Rerun recording. Ctrl-C stops it cleanly.")
     p.add_argument("--out", default=DEMO_OUT, help="directory for the recording and the session (default: %(default)s)")
-    p.add_argument("--trials", type=count(1), default=10, help="trials at most (default: %(default)s)")
+    p.add_argument("--trials", type=count(0), default=10,
+                   help="trials at most; 0 with --calibrate: calibrate only (default: %(default)s)")
     p.add_argument("--successes", type=count(0), default=3,
                    help="end at this stand-up; 0: run all the trials (default: %(default)s)")
     p.add_argument("--timing", choices=("lockstep", "realtime"), default="lockstep",
@@ -95,12 +113,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="learn nothing: an evaluation of the weights ([learning] learn = false)")
     p.add_argument("--resume", action="store_true",
                    help="continue the newest session under --out from its last checkpoint")
+    p.add_argument("--calibrate", action="store_true",
+                   help="first measure the robot's calibration (encoder zero offsets, inclinometer bias) as "
+                        "`standup ctl calibrate` does, store it in the calibration file and apply it; then the trials")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="the robot's calibration file, loaded at start (and written by --calibrate); "
+                        "default: daemon.toml's [calibration] file")
+    p.add_argument("--no-recording", action="store_true",
+                   help="write no Rerun recording ([telemetry] enabled = false); the session's files as ever")
     p.add_argument("--max-turnovers", type=count(0), default=1000,
                    help="times the demo turns a robot lying on its back over by hand (default: %(default)s)")
     p.add_argument("--config", help="daemon.toml (default: the bundled one)")
     p.add_argument("--sim-config", help="sim.toml of the simulated robot, e.g. config/sim-real.toml "
                                         "(default: the bundled one)")
-    p.set_defaults(func=main)
+
+    def run(args: argparse.Namespace) -> int:
+        if args.trials == 0 and not args.calibrate:
+            p.error("--trials: expected a number >= 1 (0 only with --calibrate: calibrate only)")
+        return main(args)
+
+    p.set_defaults(func=run)
 
 
 class Printer:
@@ -137,8 +169,13 @@ class DemoSession:
     `max_turnovers` the demo ends."""
 
     def __init__(self, services, stop: threading.Event, prepared, cfg, nodes, max_turnovers: int = 1000,
-                 say=print) -> None:
+                 say=print, calibrate: bool = False, run_trials: bool = True) -> None:
         self.say = say
+        self.calibrate = calibrate          # --calibrate, still to do before the session
+        self.run_trials = run_trials        # False: calibrate only (--trials 0)
+        self.calibration_run: int | None = None     # the calibrator's run id, once it took ours
+        self.calibration_failed: str | None = None  # why, if it was refused or failed
+        self._calibrate_asked = 0           # ticks the calibrator refused to start (not ready yet)
         self.services = services
         self.stop = stop
         self.cfg = cfg
@@ -167,16 +204,64 @@ class DemoSession:
         runner.start(session)
         self.session = session
 
+    def _calibrating(self, snap) -> bool:
+        """`--calibrate` on the control thread: ask the daemon's calibrator (as cmd/calibrate
+        does) until it takes the run, then wait for its outcome. True while it is not done."""
+        cal = self.services.calibrator
+        if self.calibration_run is None:
+            if snap.state is not State.ARMED:
+                return True
+            from standup.daemon.runtime.loop import RequestError
+            try:
+                out = cal.request()
+            except RequestError as e:
+                self._calibrate_asked += 1
+                if self._calibrate_asked >= CALIBRATE_WAIT_TICKS:
+                    self._calibration_ends(f"not taken within {CALIBRATE_WAIT_TICKS} ticks: {e}")
+                return True
+            self.calibration_run = out["run"]
+            self.say(f"calibrating (run {self.calibration_run}): homing the joints against their stops, "
+                     f"storing in {cal.path}")
+            return True
+        last = cal.last or {}
+        if last.get("run") != self.calibration_run or last.get("outcome") == "measuring":
+            return True
+        if last.get("outcome") != "stored":
+            self._calibration_ends(f"{last.get('outcome')}: {last.get('reason')}")
+            return True
+        if self.services.runner.session is not None or snap.state is not State.ARMED:
+            return True
+        self.say(f"calibrated: hip offset {last['hip_offset_deg']:+.3f} deg, knee offset "
+                 f"{last['knee_offset_deg']:+.3f} deg, pitch bias {last['pitch_bias_deg']:+.3f} deg")
+        self.calibrate = False
+        if not self.run_trials:
+            self.stop.set()
+            return True
+        return False
+
+    def _calibration_ends(self, why: str) -> None:
+        """`--calibrate` failed: said, and the demo ends before any trial (exit 1)."""
+        self.calibration_failed = why
+        self.say(f"calibration: {why}; no trials run")
+        self.calibrate = False
+        self.stop.set()
+
     def on_tick(self, snap) -> None:
         runner = self.services.runner
         if not self.started:
-            if snap.state is State.ARMED:
+            if snap.state is State.FAULT:
+                if self.calibrate:
+                    self._calibration_ends("the daemon went to FAULT")
+                self.stop.set()
+            elif self.calibrate and self._calibrating(snap):
+                pass
+            elif self.calibration_failed is not None or not self.run_trials:
+                pass
+            elif snap.state is State.ARMED:
                 self._start(self.session)
                 self.started = True
                 self.say(f"session {self.directory}: up to {self.session.max_trials} trials, "
                          f"ending at stand-up {self.session.successes_needed or '-'}")
-            elif snap.state is State.FAULT:
-                self.stop.set()
             return
         if runner.session is not None or self._resuming:
             return
@@ -269,7 +354,8 @@ def main(args) -> int:
     def ready(spine) -> None:
         nonlocal demo
         services.attach(spine)
-        demo = DemoSession(services, stop, prepared, prep.cfg, nodes, args.max_turnovers, say=printer)
+        demo = DemoSession(services, stop, prepared, prep.cfg, nodes, args.max_turnovers, say=printer,
+                           calibrate=args.calibrate, run_trials=args.trials > 0)
         services.runner.listeners.append(demo.trial)
         spine.on_tick.append(demo.on_tick)
 
@@ -298,10 +384,13 @@ def main(args) -> int:
     end = demo.session.end if demo is not None else None
     if end is not None:
         print(f"session {end['outcome']}: {end['reason']}; files: {prepared.directory}")
-    summary = {"session": str(prepared.directory), "trials": len(rows), "stand_ups": stood,
+    summary = {"session": str(prepared.directory) if args.trials > 0 else None, "trials": len(rows), "stand_ups": stood,
                "turnovers": turnovers, "end": end, "wall_s": round(wall, 1),
                "weights": prep.cfg.learning.weights, "sim_config": str(sim_path),
-               "timing": prep.cfg.loop.timing}
+               "timing": prep.cfg.loop.timing, "calibration": services.calibrator.status()}
+    if demo is not None and demo.calibration_failed is not None:
+        summary["calibration_failed"] = demo.calibration_failed
+        code = code or 1
     Path(args.out).mkdir(parents=True, exist_ok=True)
     write_atomic(Path(args.out) / "demo.json", (json.dumps(summary, indent=1) + "\n").encode())
     if rec is not None:

@@ -137,6 +137,38 @@ def test_bad_inputs_stop_the_demo_before_it_runs(tmp_path):
     assert p.returncode == 2 and "--trials" in p.stderr and ">= 1" in p.stderr
 
 
+# The calibration is about 41 simulated s (41,000 lockstep ticks): minutes on a busy machine.
+@pytest.mark.timeout(1800)
+def test_calibrate_first_removes_the_encoders_zero_offsets_then_runs_the_trials(tmp_path):
+    from standup.daemon.cli.sim_config import load_sim_config
+    robot = load_sim_config(default_path("sim-other.toml"))[0].robot.sensors
+    cal = tmp_path / "cal" / "other.json"
+    # no recording: the calibration is what is tested here, and the Rerun writer's process is the
+    # slow part of a start on a loaded machine
+    p = run("demo", "--no-recording", "--sim-config", str(default_path("sim-other.toml")), "--calibrate",
+            "--calibration", str(cal),
+            "--frozen", "--schedule", "none", "--trials", "1", "--successes", "0", "--out", str(tmp_path / "d"),
+            cwd=tmp_path, timeout=1500)
+    assert p.returncode == 0, p.stderr
+    assert "calibrating (run 1)" in p.stdout and "calibrated: hip offset" in p.stdout
+    stored = json.loads(cal.read_text())
+    # within test_calibration.py's tolerances of what the robot file sets
+    assert abs(stored["hip_offset_deg"] - robot.encoder.zero_offset_deg[0]) < 0.3
+    assert abs(stored["knee_offset_deg"] - robot.encoder.zero_offset_deg[1]) < 0.3
+    assert abs(stored["pitch_bias_deg"] - robot.inclinometer.pitch_bias_deg) < 0.2
+    demo = json.loads((tmp_path / "d" / "demo.json").read_text())
+    assert demo["calibration"]["state"] == "calibrated" and demo["calibration"]["file"] == str(cal)
+    assert demo["trials"] == 1 and demo["end"]["outcome"] == "trials done"
+    # the file loaded at start by the next run (as the benches do): in force, not measured again
+    p = run("demo", "--no-recording", "--sim-config", str(default_path("sim-other.toml")), "--calibration", str(cal),
+            "--frozen", "--schedule", "none", "--trials", "1", "--successes", "0", "--out", str(tmp_path / "e"),
+            cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr
+    demo = json.loads((tmp_path / "e" / "demo.json").read_text())
+    assert "calibrating" not in p.stdout and "last" not in demo["calibration"]
+    assert demo["calibration"]["state"] == "calibrated" and demo["calibration"]["time"] == stored["time"]
+
+
 @pytest.mark.parametrize("sub", ["demo", "view"])
 def test_subcommands_have_help(sub, tmp_path):
     p = run(sub, "--help", cwd=tmp_path, timeout=60)
