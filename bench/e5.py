@@ -11,11 +11,18 @@ lockstep) with the daemon's [learning] parameters, which are sec. 3.4's (alpha_c
 (daemon/sessions/guard.py), up to 200 trials, ended at the 5th stand-up (Fig. 3.17). The robots:
 
 - sim_real: config/sim-real.toml (robot-real.toml: link masses x1.10 / 0.92 / 1.15, joint and
-  ground friction, inclinometer bias and noise; 2 ticks of sensor and 1 of command latency);
+  ground friction, inclinometer bias and noise, encoder zeros off by +3.0 / -2.5 deg (hip /
+  knee); 2 ticks of sensor and 1 of command latency);
 - other: config/sim-other.toml (robot-other.toml: masses x0.90 / 1.12 / 0.92, other joint
-  friction, ground friction and contact, inclinometer bias and noise; 1 tick of sensor and 2
-  of command latency; one frame in a hundred lost from every sensor), which no weights were
-  chosen on.
+  friction, ground friction and contact, inclinometer bias and noise, encoder zeros off by
+  -2.0 / +3.5 deg; 1 tick of sensor and 2 of command latency; one frame in a hundred lost
+  from every sensor), which no weights were chosen on.
+
+The encoders' zeros are their robot files' [sensors.encoder] zero_offset_deg. Before its runs,
+e5 calibrates each robot through the daemon (bench/demo_runs.py's `calibrate`, as `standup ctl
+calibrate`: the joints homed against their stops, the inclinometer's bias at rest), once, into
+bench/runs/E5/calibration/<sim config>.json, kept there for the runs that resume; every run on
+the robot loads it (in the summary, per robot). Delete the file to measure again.
 
 Per robot:
 - transfer: one run per source seed, from its final weights;
@@ -59,8 +66,8 @@ import numpy as np
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
+from demo_runs import CALIBRATED, calibrate, calibration_of, demo_command, run_demo  # noqa: E402
 from demo_runs import ROBOTS as SIM  # noqa: E402
-from demo_runs import demo_command, run_demo  # noqa: E402
 from reproduce import config_for  # noqa: E402
 
 from standup.config import default_path  # noqa: E402
@@ -117,13 +124,14 @@ def finished(out: Path) -> dict | None:
     return demo if (demo.get("end") or {}).get("outcome") in FINISHED else None
 
 
-def run_one(weights: Path, out: Path, trials: int, successes: int, sim: str, frozen: bool = False) -> dict:
+def run_one(weights: Path, out: Path, trials: int, successes: int, sim: str, frozen: bool = False,
+            calibration: Path | None = None) -> dict:
     demo = finished(out)
     if demo is not None:
         return demo
     resume = (out / "sessions").is_dir() and any((out / "sessions").glob("*/checkpoint-*.npz"))
-    code, _ = run_demo(demo_command(weights, sim, out, trials, successes, frozen=frozen, resume=resume), out,
-                       out / "demo.log")
+    code, _ = run_demo(demo_command(weights, sim, out, trials, successes, frozen=frozen, resume=resume,
+                                    calibration=calibration), out, out / "demo.log")
     demo = finished(out)
     if code != 0 or demo is None:
         raise SystemExit(f"E5 run {out} did not finish (exit {code}); see {out / 'demo.log'}")
@@ -158,6 +166,7 @@ def summarise(runs: list[tuple[int, Path]], needed: int, max_trials: int) -> dic
                     "trial_of_5th": stood[needed - 1] if len(stood) >= needed else None,
                     "fallbacks": sum(1 for r in rows if (r.get("guard") or {}).get("event") == "fallback"),
                     "turnovers": demo.get("turnovers"), "wall_s": demo.get("wall_s"),
+                    "calibrated": calibrated(demo),
                     "finished": (demo.get("end") or {}).get("outcome") in FINISHED})
     # the counts are over finished runs; a run begun and not finished is listed, not counted
     done = [r for r in per if r["finished"]]
@@ -168,8 +177,16 @@ def summarise(runs: list[tuple[int, Path]], needed: int, max_trials: int) -> dic
             "mean_trials_to_5th": round(float(np.mean([r["trial_of_5th"] for r in reached])), 1) if reached else None}
 
 
+def calibrated(demo: dict) -> bool:
+    """Did the run's daemon have a calibration in force (its demo.json)?"""
+    return (demo.get("calibration") or {}).get("state") == "calibrated"
+
+
 def frozen_counts(runs: list[tuple[int, Path]]) -> list[dict]:
-    return [{"seed": s, "trials": len(rows), "stand_ups": sum(r["outcome"] == "stood" for r in rows)}
+    def demo_of(d: Path) -> dict:
+        return json.loads((d / "demo.json").read_text()) if (d / "demo.json").exists() else {}
+    return [{"seed": s, "trials": len(rows), "stand_ups": sum(r["outcome"] == "stood" for r in rows),
+             "calibrated": calibrated(demo_of(d))}
             for s, d in runs if (rows := rows_of(d))]
 
 
@@ -247,14 +264,22 @@ def main() -> int:
     refs = {} if a.no_references else {
         name: [(s, base / name / "frozen_before" / f"seed_{s}") for s in seeds] for name in REFERENCES}
 
+    # each perturbed robot calibrated through the daemon before its first run, and the file
+    # kept for the runs that resume (module docstring): {sim config: calibration file}
+    cal_dir = HERE / "runs" / "E5" / "calibration"
+    cal_files = {ROBOTS[r]: cal_dir / f"{Path(ROBOTS[r]).stem}.json" for r in robots if ROBOTS[r] in CALIBRATED}
+    if not a.summary_only:
+        cal_files = {sim: calibrate(sim, cal_dir, again=False) for sim in cal_files}
+
     def transfer_then_judge(robot: str, s: int, d: Path) -> str:
-        sim = ROBOTS[robot]
-        demo = run_one(sources[s], d, a.trials, a.successes, sim)
-        run_one(final_weights(d), base / robot / "frozen_after" / f"seed_{s}", FROZEN_TRIALS, 0, sim, frozen=True)
+        sim, cal = ROBOTS[robot], cal_files.get(ROBOTS[robot])
+        demo = run_one(sources[s], d, a.trials, a.successes, sim, calibration=cal)
+        run_one(final_weights(d), base / robot / "frozen_after" / f"seed_{s}", FROZEN_TRIALS, 0, sim, frozen=True,
+                calibration=cal)
         return f"{robot} transfer seed {s}: {demo['stand_ups']} stand-ups in {demo['trials']} trials"
 
     def job(weights: Path, d: Path, trials: int, successes: int, sim: str, frozen: bool) -> str:
-        demo = run_one(weights, d, trials, successes, sim, frozen)
+        demo = run_one(weights, d, trials, successes, sim, frozen, calibration=cal_files.get(sim))
         return f"{d.relative_to(HERE / 'runs' / 'E5')}: {demo['stand_ups']} stand-ups in {demo['trials']} trials"
 
     t0 = time.perf_counter()
@@ -280,7 +305,12 @@ def main() -> int:
     for r in robots:
         before, after = frozen_counts(runs[r]["frozen_before"]), frozen_counts(runs[r]["frozen_after"])
         paired = [(b["stand_ups"], f["stand_ups"]) for b in before for f in after if b["seed"] == f["seed"]]
+        # the calibration the runs loaded, if any did (a run's demo.json says whether it had one)
+        cal = cal_files.get(ROBOTS[r])
+        used = any(calibrated(json.loads(f.read_text())) for kind in runs[r].values() for _, d in kind
+                   if (f := d / "demo.json").exists())
         per_robot[r] = {"config": f"config/{ROBOTS[r]}",
+                        "calibration": calibration_of(cal) if used and cal is not None and cal.exists() else None,
                         "ours": {k: summarise(runs[r][k], a.successes, a.trials) for k in ("transfer", "scratch")},
                         "frozen_before": before, "frozen_after": after,
                         "sessions_ending_lower": sum(f < b for b, f in paired), "of_sessions": len(paired)}
