@@ -251,7 +251,8 @@ class DemoSession:
         if not self.started:
             if snap.state is State.FAULT:
                 if self.calibrate:
-                    self._calibration_ends("the daemon went to FAULT")
+                    why = (self.services.calibrator.last or {}).get("reason")
+                    self._calibration_ends("the daemon went to FAULT" + (f": {why}" if why else ""))
                 self.stop.set()
             elif self.calibrate and self._calibrating(snap):
                 pass

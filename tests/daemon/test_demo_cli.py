@@ -169,6 +169,28 @@ def test_calibrate_first_removes_the_encoders_zero_offsets_then_runs_the_trials(
     assert demo["calibration"]["state"] == "calibrated" and demo["calibration"]["time"] == stored["time"]
 
 
+@pytest.mark.timeout(600)
+def test_a_calibration_the_safety_layer_stops_ends_the_demo_before_any_trial(tmp_path):
+    # sim-real's robot with the hip's encoder reading 9 deg high: on its +150 deg stop it reads
+    # past the hard limit (155, judged on the raw reading) and the daemon faults
+    import shutil
+    shutil.copy(default_path("robot.urdf"), tmp_path / "robot.urdf")
+    shutil.copy(default_path("sim-real.toml"), tmp_path / "sim-real.toml")
+    text, n = re.subn(r"^zero_offset_deg = \[[^]]*\]", "zero_offset_deg = [9.0, -2.5]",
+                      default_path("robot-real.toml").read_text(), count=1, flags=re.M)
+    assert n == 1
+    (tmp_path / "robot-real.toml").write_text(text)
+    cal = tmp_path / "cal.json"
+    p = run("demo", "--no-recording", "--sim-config", str(tmp_path / "sim-real.toml"), "--calibrate",
+            "--calibration", str(cal), "--out", str(tmp_path / "d"), cwd=tmp_path, timeout=500)
+    assert p.returncode == 1, (p.stdout, p.stderr)
+    assert "calibration: the daemon went to FAULT: aborted: hip angle" in p.stdout and "no trials run" in p.stdout
+    demo = json.loads((tmp_path / "d" / "demo.json").read_text())
+    assert demo["trials"] == 0 and demo["calibration"]["state"] == "uncalibrated" and not cal.exists()
+    assert demo["calibration_failed"].startswith("the daemon went to FAULT")
+    assert not (tmp_path / "d" / "sessions").exists()         # no session begun
+
+
 @pytest.mark.parametrize("sub", ["demo", "view"])
 def test_subcommands_have_help(sub, tmp_path):
     p = run(sub, "--help", cwd=tmp_path, timeout=60)
