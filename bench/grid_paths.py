@@ -237,23 +237,29 @@ def servo_steps(route: tuple[tuple[float, ...], ...]) -> np.ndarray:
     return np.concatenate((r[i, 1], r[i, 2], np.zeros(N_HOLD)))
 
 
-def rollout_modules(env, theta: np.ndarray, route: tuple[tuple[float, ...], ...], noise_seed: int = 0) -> Rollout:
+def rollout_modules(env, theta: np.ndarray, route: tuple[tuple[float, ...], ...], noise_seed: int = 0,
+                    inputs: str = "pitch") -> Rollout:
     """One trial in the learner's own form (learning.hierarchy): one module per posture of the
-    route, each servoing toward its posture's (theta1, theta2) with eq. 4.41's term
-    b (theta0, 0.1 theta0_dot) + c added inside h (3.18), 3 x 2 of `theta` per module (hip's,
-    then knee's); a module hands over when the posture is within 10 deg (sec. 3.2.3), the
-    last one holds to the end. What the chapter-4 lower level with the linear term on every
-    option (`linear_modules = "all"`, pitch inputs) can represent without its INGnet."""
+    route, each servoing toward its posture's (theta1, theta2) with eq. 4.41's term b phi + c
+    added inside h (3.18), phi = (theta0, 0.1 theta0_dot) with `inputs` = "pitch" or every
+    angle and 0.1 x every rate with "all" (learning.actor_critic's features), 2 x (len(phi) + 1)
+    of `theta` per module (hip's, then knee's); a module hands over when the posture is within
+    10 deg (sec. 3.2.3), the last one holds to the end. What the chapter-4 lower level with the
+    linear term on every option (`linear_modules = "all"`, `linear_inputs` = `inputs`) can
+    represent without its INGnet."""
     env.robot.sensors.reseed(np.random.default_rng([noise_seed, 0x6A1D]))
     o = env.reset()
-    terms = theta.reshape(len(route), 2, 3)
+    terms = theta.reshape(len(route), 2, n_features(inputs))
     i, path = 0, []
     while o.outcome is None and o.t < TRIAL_S:
         u = route[i]
         if i < len(route) - 1 and math.dist((o.theta_m / D, o.x[1] / D, o.x[2] / D), u) < REACH_DEG:
             i += 1
             u = route[i]
-        f = terms[i] @ np.array((o.x[0], 0.1 * o.x[3], 1.0))
+        x = np.asarray(o.x, dtype=float)
+        phi = (np.array((x[0], 0.1 * x[3], 1.0)) if inputs == "pitch"
+               else np.concatenate((x[:3], 0.1 * x[3:], (1.0,))))
+        f = terms[i] @ phi
         o = env.advance(ServoCommand(u[1] * D, u[2] * D, float(f[0]), float(f[1])))
         path.append((o.theta_m / D, o.x[1] / D, o.x[2] / D))
     return Rollout(np.array(path), o.outcome.value if o.outcome is not None else "time limit")
@@ -273,15 +279,24 @@ class SearchParams:
     noise_seeds: int = 1          # sensor-noise draws a candidate is scored on (its worst)
     free: str = "all"             # "all" | "hold": which parameters the search moves
     controller: str = "open"      # "open" (knots, then the hold) | "modules" (rollout_modules)
+    linear_inputs: str = "pitch"  # the modules' features: "pitch" | "all" (rollout_modules)
+
+
+def n_features(inputs: str) -> int:
+    """Features of a module's linear term per joint, the constant included."""
+    return 3 if inputs == "pitch" else 7
 
 
 def run(env, theta: np.ndarray, route, noise_seed: int, p: SearchParams) -> Rollout:
-    return rollout_modules(env, theta, route, noise_seed) if p.controller == "modules" else rollout(env, theta, noise_seed)
+    if p.controller == "modules":
+        return rollout_modules(env, theta, route, noise_seed, p.linear_inputs)
+    return rollout(env, theta, noise_seed)
 
 
 def bounds(p: SearchParams, n_route: int = 0) -> tuple[np.ndarray, np.ndarray]:
     if p.controller == "modules":
-        return np.full(6 * n_route, -GAIN_LIMIT), np.full(6 * n_route, GAIN_LIMIT)
+        n = 2 * n_features(p.linear_inputs) * n_route
+        return np.full(n, -GAIN_LIMIT), np.full(n, GAIN_LIMIT)
     hi = np.concatenate((np.full(2 * (N_KNOTS + N_HOLD_KNOTS), GOAL_LIMIT), np.full(N_GAINS, GAIN_LIMIT)))
     return -hi, hi
 
@@ -289,7 +304,8 @@ def bounds(p: SearchParams, n_route: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def spreads(p: SearchParams, n_route: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(initial, least) spreads of every parameter; the throw's knots 0 with `p.free` = "hold"."""
     if p.controller == "modules":
-        return np.full(6 * n_route, p.sigma_gain), np.full(6 * n_route, p.sigma_gain_min)
+        n = 2 * n_features(p.linear_inputs) * n_route
+        return np.full(n, p.sigma_gain), np.full(n, p.sigma_gain_min)
     throw = 0.0 if p.free == "hold" else 1.0
     goals = np.concatenate((np.full(2 * N_KNOTS, throw), np.ones(2 * N_HOLD_KNOTS)))
     return (np.concatenate((goals * p.sigma_goal, np.full(N_GAINS, p.sigma_gain))),
@@ -424,6 +440,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-seeds", type=int, default=1)
     ap.add_argument("--controller", default="open", choices=("open", "modules"),
                     help="open-loop knots and a hold, or the learner's modules (rollout_modules)")
+    ap.add_argument("--linear-inputs", default="pitch", choices=("pitch", "all"),
+                    help="with --controller modules: the linear term's features (rollout_modules)")
     ap.add_argument("--free", default="all", choices=("all", "hold"), help="which parameters the search moves")
     ap.add_argument("--sigma-goal", type=float, default=SearchParams.sigma_goal, help="deg, the knots' initial spread")
     ap.add_argument("--init-from", default=None,
@@ -437,7 +455,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "grid_paths.json"))
     a = ap.parse_args(argv)
     p = SearchParams(generations=a.generations, population=a.population, elite=max(2, a.population // 4),
-                     noise_seeds=a.noise_seeds, sigma_goal=a.sigma_goal, free=a.free, controller=a.controller)
+                     noise_seeds=a.noise_seeds, sigma_goal=a.sigma_goal, free=a.free, controller=a.controller,
+                     linear_inputs=a.linear_inputs)
     runs = Path(a.runs)
     runs.mkdir(parents=True, exist_ok=True)
     env = SimLearningEnv(seed=0)
@@ -466,7 +485,8 @@ def main(argv: list[str] | None = None) -> int:
             if p.controller == "modules":
                 if route is None:
                     raise SystemExit("--controller modules needs a route")
-                init, start = np.zeros(6 * len(route)), "servo"        # the learner's start: no term
+                init = np.zeros(2 * n_features(p.linear_inputs) * len(route))   # the learner's start: no term
+                start = "servo" if p.linear_inputs == "pitch" else "servo-all"
             if route is None and start != "throw":
                 continue
             if a.init_from:
@@ -480,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
             theta = np.array(st["best_theta"])
             results["searches"][key] = {
                 "route": [list(x) for x in route] if route else "all", "start": start,
-                "controller": p.controller, "free": p.free, "population": p.population,
+                "controller": p.controller, "linear_inputs": p.linear_inputs if p.controller == "modules" else None,
+                "free": p.free, "population": p.population,
                 "sigma_goal_deg": p.sigma_goal, "noise_seeds_scored": p.noise_seeds,
                 "init": st["init"], "generations": st["generation"], "evaluations": st["evaluations"],
                 "best_objective": round(st["best"], 2), "best_miss_deg": round(st["best_miss"], 2),
