@@ -42,7 +42,7 @@ def main() -> int:
            "duration_s": round(float(teacher.t[-1]), 2), "via_points": {}}
     for tol in (5.0, 10.0, 20.0):
         pts = imitation.via_points(teacher, tol)
-        vals = imitation.via_point_values(teacher, pts, p.upper_tau, p.height_reward, p.total_length)
+        vals = imitation.via_point_values(teacher, pts, p.upper_tau, p.height_reward, total_length=p.total_length)
         rows = [{"t": round(float(teacher.t[i]), 2),
                  "posture_deg": [round(math.degrees(v), 1) for v in teacher.posture(i)],
                  "value": round(float(v), 3)} for i, v in zip(pts, vals)]

@@ -126,7 +126,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         if exp == "E7":
             cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher="teacher-pd.csv"))
         return cfg
-    cfg, _ = traincmd.load_train_config(None)
+    cfg, path = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
     if exp == "E1cell":
@@ -139,7 +139,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         agent = dataclasses.replace(_one_joint(cfg.agent, E2_STEP_DEG["E2a"]), reach_deg=15.0)
         return dataclasses.replace(cfg, trials=1000, agent=agent)
     if exp == "E3":
-        return dataclasses.replace(cfg, trials=2000, agent_kind="plain", plain=PlainParams())
+        return traincmd.with_robot(dataclasses.replace(cfg, trials=2000, agent_kind="plain", plain=PlainParams()), path)
     if exp == "E4":
         agent = _one_joint(cfg.agent, 30.0)
         agent = dataclasses.replace(agent, use_r_sub=False,

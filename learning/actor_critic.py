@@ -105,9 +105,6 @@ from .noise import LowPassNoise, exploration_sigma
 
 FloatArray = NDArray[np.float64]
 
-#: Maximum joint torque u_max of sec. 3.2.3, N m.
-U_MAX_NM = 24.0
-
 
 def h(x: ArrayLike) -> FloatArray:
     """Saturating sigmoid h(x) = (2/pi) arctan((pi/2) x): h'(0) = 1, |h| < 1 (see module doc)."""
@@ -123,7 +120,9 @@ class ActorCriticParams:
         kappa: time constant of the eligibility traces and of V_bar, s (0.1).
         alpha_c, alpha_a: critic and actor learning rates per learning step (0.02; see module doc).
         dt: learning step, s (0.01, sec. 3.4).
-        u_max: output saturation of eq. 3.16, actuator units (24 N m).
+        u_max: output saturation of eq. 3.16, actuator units: on the robot its torque limit u_max
+            (sec. 3.2.3, N m), the robot model's, which whoever builds the learner fills in
+            (`learning.hierarchy.for_robot`); None until then, and an ActorCritic refuses it.
         v1: exploration parameter V1 of sigma = sigma_s min[1, max[0, V1 - V]] (0.5, sec. 3.3.1).
         tau_n: time constant of the exploration noise, s (0.1, sec. 3.2.3).
         alpha_l: > 0 switches on the linear term of eq. 4.41 and its learning (module doc).
@@ -142,7 +141,7 @@ class ActorCriticParams:
     alpha_c: float = 0.02
     alpha_a: float = 0.02
     dt: float = 0.01
-    u_max: float = U_MAX_NM
+    u_max: float | None = None
     v1: float = 0.5
     tau_n: float = 0.1
     alpha_l: float = 0.0
@@ -164,7 +163,7 @@ class ActorCriticParams:
                 f"kappa={self.kappa}, tau={self.tau}"
             )
         if min(self.alpha_c, self.alpha_a, self.alpha_l, self.linear_sigma) < 0.0 or not (
-                self.u_max > 0.0 and self.tau_n > 0.0 and self.rate_scale > 0.0):
+                (self.u_max is None or self.u_max > 0.0) and self.tau_n > 0.0 and self.rate_scale > 0.0):
             raise ValueError(
                 "ActorCriticParams: expected alpha_c, alpha_a, alpha_l, linear_sigma >= 0 and u_max, tau_n, "
                 "rate_scale > 0"
@@ -263,6 +262,9 @@ class ActorCritic:
                 f"ActorCritic: critic and actor inputs differ ({len(critic_net.mu)} vs "
                 f"{len(actor_net.mu)} dimensions)"
             )
+        if params.u_max is None:
+            raise ValueError("ActorCritic: ActorCriticParams.u_max is not set (the robot's torque limit, "
+                             "N m: learning.hierarchy.for_robot fills it from the robot model)")
         self.params = params
         self.critic = TDCritic(params, critic_net)
         self.actor = INGnet(actor_net, n_outputs=n_outputs)

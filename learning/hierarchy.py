@@ -94,6 +94,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -105,6 +106,9 @@ from standup.learning.qlambda import Grid, QLambda, QLambdaParams, TrialDepthCou
 from standup.learning.rewards import SubgoalResult, goal_reward, r_main, r_sub, rate_match, stillness, upper_reward
 from standup.learning.robust_lower import ActorDisturberCritic, RobustLowerParams
 from standup.learning.task import Outcome
+
+if TYPE_CHECKING:
+    from standup.learning.plain import PlainParams
 
 D = math.pi / 180.0
 
@@ -135,7 +139,7 @@ class HRLParams:
     hold_time: float = 2.0                                   # the task rules' upright hold, s
     use_r_sub: bool = True                                   # False: sec. 3.3.4
     revisit_subgoals: bool = False                           # see the module docstring
-    total_length: float = 0.70                               # L of eq. 3.10, m
+    total_length: float | None = None                        # L of eq. 3.10, m: the robot's (for_robot)
     upper: str = "qlambda"                                   # "qlambda" (sec. 3.2.2) | "smdp" (4.4)
     upper_tau: float = 1.0                                   # s, the SMDP discount's time constant
     height_reward: float = 3.0                               # eq. 4.40, r = 3.0 y/h, 1/s
@@ -160,6 +164,8 @@ class HRLParams:
             raise ValueError(f"HRLParams upper: expected 'qlambda' or 'smdp', got {self.upper!r}")
         if not self.upper_tau > 0.0:
             raise ValueError(f"HRLParams upper_tau: expected > 0 s, got {self.upper_tau}")
+        if self.total_length is not None and not self.total_length > 0.0:
+            raise ValueError(f"HRLParams total_length: expected > 0 m, got {self.total_length}")
         if self.route_deg:
             if any(len(r) != n for r in self.route_deg):
                 raise ValueError(f"HRLParams route_deg: every posture needs {n} angles")
@@ -205,6 +211,9 @@ class Module:
 
 class HierarchicalAgent:
     def __init__(self, params: HRLParams, rng: np.random.Generator) -> None:
+        if params.total_length is None or params.actor_critic.u_max is None:
+            raise ValueError("HierarchicalAgent: HRLParams without the robot's total_length and actor_critic.u_max "
+                             "(for_robot fills them from the robot model)")
         self.params = params
         self.rng = rng
         p = params
@@ -497,6 +506,24 @@ class HierarchicalAgent:
             path=[tuple(round(float(v) / D, 1) for v in self.goals.point(c)) for c in self.path])
         self._active = False
         return None
+
+
+# ---------------------------------------------------------------------- the robot's constants
+RobotParams = TypeVar("RobotParams", "HRLParams", "PlainParams")
+
+
+def for_robot(params: RobotParams, total_length: float, u_max: float) -> RobotParams:
+    """`params` (HRLParams or learning.plain.PlainParams) with the robot's constants: L of eq.
+    3.10 and 3.22 (m, foot centre to head) and u_max of eq. 3.16 (N m). They are the robot
+    model's (standup.model), which this layer does not read: whoever builds a learner (the
+    training config's loader, bench) passes them, and the daemon checks that the weights it
+    loads carry them. A value `params` already holds must be the robot's (ValueError naming it
+    otherwise)."""
+    ac = params.actor_critic
+    for name, have, want in (("total_length", params.total_length, total_length), ("actor_critic.u_max", ac.u_max, u_max)):
+        if have is not None and have != want:
+            raise ValueError(f"{name}: {have} is not the robot's ({want})")
+    return dataclasses.replace(params, total_length=total_length, actor_critic=dataclasses.replace(ac, u_max=u_max))
 
 
 # ---------------------------------------------------------------------- changing a loaded agent

@@ -196,10 +196,11 @@ def route(teacher: Teacher, n_points: int = 1) -> tuple[tuple[float, ...], ...]:
     return (*postures, (0.0, 0.0, 0.0))
 
 
-def via_point_values(teacher: Teacher, points: list[int], upper_tau: float, height_reward: float = 3.0,
-                     total_length: float = 0.70) -> FloatArray:
+def via_point_values(teacher: Teacher, points: list[int], upper_tau: float, height_reward: float = 3.0, *,
+                     total_length: float) -> FloatArray:
     """V(t_k) at each via-point: int_{t_k}^{T} e^{-(s - t_k)/tau_u} r(s) ds with r = 3.0 y/h
-    (4.19, 4.40), plus e^{-(T - t_k)/tau_u} 3.0 tau_u if the teacher ends standing."""
+    (4.19, 4.40), plus e^{-(T - t_k)/tau_u} 3.0 tau_u if the teacher ends standing. total_length:
+    h of 4.40, the robot's L (m)."""
     r = height_reward * teacher.head_height / total_length
     t, dt = teacher.t, teacher.dt
     out = []

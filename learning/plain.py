@@ -70,7 +70,7 @@ class PlainParams:
     s_theta_deg: float = 60.0                        # eq. 3.22 widths
     s_thetadot_deg_s: float = 240.0
     fall_reward: float = -1.0                        # eq. 3.22, a terminal value
-    total_length: float = 0.70                       # L, m (foot centre to head)
+    total_length: float | None = None                # L, m (foot centre to head): the robot's (for_robot)
     time_limit: float = 10.0                         # s, not stated by the thesis
     hip_range_deg: tuple[float, float] = (-150.0, 0.0)
 
@@ -78,7 +78,7 @@ class PlainParams:
         lo, hi = self.hip_range_deg
         if not lo < hi:
             raise ValueError(f"PlainParams.hip_range_deg: expected lo < hi, got {self.hip_range_deg}")
-        if not (self.time_limit > 0.0 and self.total_length > 0.0):
+        if not (self.time_limit > 0.0 and (self.total_length is None or self.total_length > 0.0)):
             raise ValueError("PlainParams: expected time_limit > 0 and total_length > 0")
 
 
@@ -91,6 +91,9 @@ class PlainAgent:
     X_INDEX = (0, 1, 3, 4)
 
     def __init__(self, params: PlainParams, rng: np.random.Generator) -> None:
+        if params.total_length is None or params.actor_critic.u_max is None:
+            raise ValueError("PlainAgent: PlainParams without the robot's total_length and actor_critic.u_max "
+                             "(learning.hierarchy.for_robot fills them from the robot model)")
         self.params = params
         self.rng = rng
         p = params

@@ -11,7 +11,7 @@ besides the motor's,
 with h the actor's saturating sigmoid (learning.actor_critic: |h| < 1, so |w_j| < w_max = 10
 N m, sec. 5.5.1) and n_w low-pass filtered unit noise like the actor's (tau_n, sec. 3.2.3). The
 simulated robot applies w to its joints outside the motors' saturation (sim_bus.physics: the
-disturbance is the world's, not the motor's, so u_max = 24 N m stays the actor's alone).
+disturbance is the world's, not the motor's, so u_max stays the actor's alone).
 
 Our reading of sec. 5.3's augmented reward: the critic learns from
 

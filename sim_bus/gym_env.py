@@ -11,7 +11,7 @@ estimator the daemon uses, so that third-party RL libraries can be run on our ro
   rad (180 deg), the rates in units of 10 rad/s (the PD servo's stand-up reaches 1.6 of them);
   float32, clipped to the observation space, +-2 (+-360 deg) and +-5 (+-50 rad/s).
   `physical(obs)` gives rad and rad/s back.
-- Action: normalised joint torques in [-1, 1]^2 (hip, knee), times u_max = 24 N m, held for
+- Action: normalised joint torques in [-1, 1]^2 (hip, knee), times u_max (robot.toml's torque_limit), held for
   one controller period (default 10 ms, the thesis's learning step, sec. 3.4) while the physics
   and sensors run at 1 ms.
 - Reward: eq. 3.22 on the true state (head height y, theta_m, pitch and hip angle and rates)
@@ -58,6 +58,7 @@ from gymnasium import spaces
 from standup.drivers.estimator import StateEstimator
 from standup.learning.rewards import reward_3_22 as plain_reward
 from standup.learning.task import Outcome, TaskRules, TrialJudge
+from standup.model.chain import PlanarChain
 from standup.sim_bus.config import RobotConfig, load_robot_config
 from standup.sim_bus.learning_env import Randomization, SimLearningEnv
 from standup.sim_bus.robot import GroundTruth
@@ -122,7 +123,7 @@ class StandUpEnv(gym.Env):
         self.fall_reward = -FALL_RATE * time_limit
         self.judge = TrialJudge(TaskRules(hold_time=hold_time))
         self.u_max = self.cfg.torque_limit
-        self.total_length = sum(lp.length for lp in self.cfg.model.links)  # type: ignore[union-attr]
+        self.total_length = PlanarChain(self.cfg.model).total_length  # type: ignore[arg-type]  # L, the model's
         self.estimator = StateEstimator(self.dt, self.cfg.sensors.encoder.counts_per_rev)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -124,10 +124,15 @@ class LearnerStore:
         """A learned controller on the weights in `path` and the file's header, checked
         completely (WeightsError) and not installed: `load` installs it, a resumed learning
         session installs it when it starts."""
-        from standup.learning.weights import load_weights
+        from standup.learning.weights import WeightsError, load_weights
 
         agent, meta = load_weights(path, self.fingerprint)
-        return LearnedController(agent, self.robot), meta
+        p, r = agent.params, self.robot
+        if (p.total_length, p.actor_critic.u_max) != (r.total_length, r.torque_limit):
+            # the learner's L and u_max are the robot model's (learning.hierarchy.for_robot)
+            raise WeightsError(f"{path}: learned with L = {p.total_length} m and u_max = {p.actor_critic.u_max} N m, "
+                               f"this robot's are {r.total_length} m and {r.torque_limit} N m")
+        return LearnedController(agent, r), meta
 
     def install(self, controller: LearnedController, path: str | Path, header: dict) -> None:
         self.controller, self.source, self.header = controller, str(path), header

@@ -40,10 +40,11 @@ from standup.config.loader import ConfigError, bounded, choice, from_dict, read_
 from standup.daemon.training import pool
 from standup.daemon.training.progress import Progress, standups
 from standup.learning import weights
-from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord, with_learning_params
+from standup.learning.hierarchy import HierarchicalAgent, HRLParams, TrialRecord, for_robot, with_learning_params
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.trainer import run_trial
 from standup.learning.weights import WeightsError, load_weights, robot_fingerprint, save_weights, write_atomic
+from standup.model.robot import load_robot_model
 from standup.sim_bus.learning_env import Randomization
 
 PLAIN_FORMAT = "standup-plain-weights"
@@ -93,7 +94,8 @@ class TrainConfig:
 def load_train_config(path: str | Path | None, overrides: dict[str, Any] | None = None) -> tuple[TrainConfig, Path]:
     """The config in `path` (train.toml by default), with `overrides` ({"agent.noise.sigma1":
     0.2, ...}: dotted keys, checked as the file's own) laid over it; with `[imitation] subgoals =
-    "route"` its agent's route taken from the teacher's via-points here, once."""
+    "route"` its agent's route taken from the teacher's via-points here, once; its learners given
+    the robot's L and u_max (`with_robot`)."""
     path = Path(path) if path else default_path("train.toml")
     data = read_toml(path)
     for key, value in (overrides or {}).items():
@@ -115,7 +117,24 @@ def load_train_config(path: str | Path | None, overrides: dict[str, Any] | None 
             raise ConfigError(path, "imitation.teacher", str(e)) from None
         cfg = dataclasses.replace(cfg, agent=dataclasses.replace(
             cfg.agent, route_deg=imitation.route(teacher, im.route_points)))
-    return cfg, path
+    return with_robot(cfg, path), path
+
+
+def with_robot(cfg: TrainConfig, path: Path) -> TrainConfig:
+    """`cfg` with its learners given the robot's constants, L and u_max, from the robot model of
+    `cfg.robot` (relative to the config `path`): the learners take them from here, not from the
+    file. A config that states one ([agent] total_length, [agent.actor_critic] u_max, the same in
+    [plain]) must state the robot's (ConfigError naming the key otherwise)."""
+    robot = load_robot_model(path.parent / cfg.robot)
+    changes = {}
+    for table in ("agent", "plain"):
+        try:
+            changes[table] = for_robot(getattr(cfg, table), robot.total_length, robot.torque_limit)
+        except ValueError as e:
+            key, _, why = str(e).partition(": ")
+            raise ConfigError(path, f"{table}.{key}", f"{why}: the robot model ({cfg.robot}) gives it, "
+                              "leave it out") from None
+    return dataclasses.replace(cfg, **changes)
 
 
 @dataclass(frozen=True)
@@ -193,7 +212,8 @@ def new_agent(cfg: TrainConfig, seed: int, config_dir: Path | None = None) -> Ag
         teacher = imitation.load_teacher((config_dir or Path.cwd()) / cfg.imitation.teacher)
         points = imitation.via_points(teacher, cfg.imitation.tolerance_deg)
         p = cfg.agent
-        values = imitation.via_point_values(teacher, points, p.upper_tau, p.height_reward, p.total_length)
+        values = imitation.via_point_values(teacher, points, p.upper_tau, p.height_reward,
+                                           total_length=p.total_length)
         imitation.seed_q(agent.q.q, agent.grid, teacher, points, values)
     return agent
 

@@ -11,6 +11,7 @@ from standup.daemon.controllers.base import Damping, PDHold, PostureSequence
 from standup.daemon.runtime.loop import RequestError
 from standup.daemon.runtime.states import State
 from tests.daemon.conftest import request, run_ticks
+from tests.robot_constants import robot
 
 D = math.radians
 
@@ -183,7 +184,7 @@ def test_learned_controller_runs_trials_through_the_bus(hil):
 
     spine, sim = hil()
     ready(spine)
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0))
     ctrl = LearnedController(agent)
     request(spine, lambda: spine.switch(ctrl))
     request(spine, spine.arm)

@@ -14,9 +14,10 @@ from standup.learning.robust_lower import ActorDisturberCritic
 from standup.learning.trainer import run_trial
 from standup.learning.weights import save_weights
 from standup.sim_bus.learning_env import SimLearningEnv
+from tests.robot_constants import robot
 
-ROBUST = HRLParams(route_deg=((10.6, -138.6, 5.5), (0.0, 0.0, 0.0)), lower="robust", upper="smdp",
-                   hold_learning=True)
+ROBUST = robot(HRLParams(route_deg=((10.6, -138.6, 5.5), (0.0, 0.0, 0.0)), lower="robust", upper="smdp",
+                         hold_learning=True))
 
 
 def test_the_daemon_drives_robust_weights_without_a_disturbance(tmp_path):

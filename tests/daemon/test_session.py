@@ -25,9 +25,10 @@ from standup.daemon.runtime.states import State
 from standup.daemon.sessions.session import LearningSession, ResetController, prepare_session
 from standup.daemon.sessions.trials import SessionRunner
 from standup.drivers.kinematics import Kinematics
-from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
-from standup.learning.weights import read_weights, save_weights
+from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, for_robot
+from standup.learning.weights import WeightsError, read_weights, save_weights
 from tests.daemon.conftest import request, run_ticks
+from tests.robot_constants import robot
 
 D = math.pi / 180.0
 
@@ -37,13 +38,23 @@ def ready(spine):
     assert spine.sm.state is State.IDLE
 
 
-def weights_file(tmp_path, params: HRLParams = HRLParams(seconds_per_step=0.5)):
+def weights_file(tmp_path, params: HRLParams = robot(HRLParams(seconds_per_step=0.5))):
     """Fresh weights of this robot model (trials kept short: 0.5 s per sub-goal chosen)."""
     store = LearnerStore(default_path("robot.toml"))
     agent = HierarchicalAgent(params, np.random.default_rng(0))
     agent.trials = 37                         # as if trained: a new session counts from 0
     path = save_weights(tmp_path / "sim.npz", agent, store.fingerprint, {"seed": 0})
     return store, path
+
+
+def test_the_daemon_refuses_weights_learned_with_another_l_or_u_max(tmp_path):
+    store, good = weights_file(tmp_path)
+    assert store.open(good)[0].agent.params.total_length == store.robot.total_length
+    for l, u in ((0.8, store.robot.torque_limit), (store.robot.total_length, 20.0)):
+        agent = HierarchicalAgent(for_robot(HRLParams(), l, u), np.random.default_rng(0))
+        bad = save_weights(tmp_path / "other.npz", agent, store.fingerprint)
+        with pytest.raises(WeightsError, match=f"learned with L = {l} m and u_max = {u} N m, this robot's are 0.7 m"):
+            store.open(bad)
 
 
 class TouchdownMeter:
@@ -192,11 +203,13 @@ CHILD = textwrap.dedent("""
     # A slow disk: each fsync takes 0.1 s more, so a kill lands inside a write often.
     _fsync = os.fsync
     os.fsync = lambda fd: (time.sleep(0.1), _fsync(fd))[1]
-    from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
+    from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, for_robot
     from standup.learning.ingnet import INGnet
     from standup.learning.weights import save_weights
+    from standup.model.robot import load_robot_model
     path, base = sys.argv[1], sys.argv[2]
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
+    robot = load_robot_model()
+    agent = HierarchicalAgent(for_robot(HRLParams(), robot.total_length, robot.torque_limit), np.random.default_rng(0))
     rng = np.random.default_rng(1)
     for cell in np.flatnonzero(agent.grid.valid.any(axis=1))[:12]:
         m = agent.module(int(cell))

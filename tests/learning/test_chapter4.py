@@ -15,6 +15,7 @@ from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state
 from standup.learning.ingnet import INGnetParams
 from standup.learning.qlambda import QLambda, QLambdaParams
 from standup.learning.task import Outcome
+from tests.robot_constants import U_MAX, robot
 
 D = math.pi / 180
 
@@ -24,7 +25,7 @@ def obs(t, theta_m_deg, hip_deg, knee_deg, rates=(0.0, 0.0, 0.0), head=0.0, pitc
     return Observation(t, x, theta_m_deg * D, head, outcome)
 
 
-SMDP = HRLParams(upper="smdp", upper_tau=1.0, qlambda=QLambdaParams(lam=0.0))
+SMDP = robot(HRLParams(upper="smdp", upper_tau=1.0, qlambda=QLambdaParams(lam=0.0)))
 
 
 def test_discount_replaces_gamma_for_one_transition():
@@ -56,7 +57,7 @@ def test_smdp_option_return_is_the_discounted_height_reward():
 
 
 def test_smdp_stand_up_is_worth_standing_on_and_a_fall_lying_on():
-    p = HRLParams(upper="smdp", upper_tau=0.5, qlambda=QLambdaParams(lam=0.0))
+    p = robot(HRLParams(upper="smdp", upper_tau=0.5, qlambda=QLambdaParams(lam=0.0)))
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
     s, u = agent.cell, agent.action
@@ -73,7 +74,7 @@ def test_smdp_stand_up_is_worth_standing_on_and_a_fall_lying_on():
 
 def _ac(alpha_l, **kw):
     net = INGnetParams(mu=(2.0,) * 2 + (0.5,) * 2)
-    return ActorCritic(ActorCriticParams(alpha_a=0.0, alpha_l=alpha_l, **kw), net, net, 1)
+    return ActorCritic(ActorCriticParams(u_max=U_MAX, alpha_a=0.0, alpha_l=alpha_l, **kw), net, net, 1)
 
 
 def _option(ac, x, rng, score, sigma_s=0.3, steps=3):
@@ -149,7 +150,8 @@ def test_no_linear_rate_keeps_chapter_3s_actor():
 
 
 def test_linear_term_survives_a_weight_round_trip():
-    agent = HierarchicalAgent(HRLParams(actor_critic=ActorCriticParams(alpha_l=0.05)), np.random.default_rng(0))
+    p = robot(HRLParams(actor_critic=ActorCriticParams(u_max=U_MAX, alpha_l=0.05)))
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
     agent.step(obs(0.01, 97.0, 2.0, 7.0, rates=(1.0, -2.0, 0.5)))
     agent.step(obs(0.02, 96.0, -2.0, 8.0, rates=(1.0, -2.0, 0.5)))
@@ -181,7 +183,7 @@ def _at_final(p):
 
 
 def test_the_final_option_learns_through_the_hold_and_a_fall_there_costs_it():
-    p = HRLParams(hold_learning=True)
+    p = robot(HRLParams(hold_learning=True))
     agent = _at_final(p)
     module = agent.current
     agent.step(obs(0.02, 3.0, -2.0, 1.0, head=0.68))           # within 10 deg of upright
@@ -196,7 +198,7 @@ def test_the_final_option_learns_through_the_hold_and_a_fall_there_costs_it():
 
 
 def test_without_hold_learning_the_hold_learns_nothing():
-    agent = _at_final(HRLParams())
+    agent = _at_final(robot(HRLParams()))
     module = agent.current
     agent.step(obs(0.02, 3.0, -2.0, 1.0, head=0.68))
     w = module.ac.critic.net.weights.copy()
@@ -212,7 +214,7 @@ def test_bad_upper_level_is_refused():
         HRLParams(upper_tau=0.0)
 
 
-ROUTE = HRLParams(route_deg=((10.0, -140.0, 5.0), (0.0, 0.0, 0.0)))
+ROUTE = robot(HRLParams(route_deg=((10.0, -140.0, 5.0), (0.0, 0.0, 0.0))))
 
 
 def test_a_route_takes_its_postures_in_order_and_learns_no_upper_level():
@@ -230,7 +232,7 @@ def test_a_route_takes_its_postures_in_order_and_learns_no_upper_level():
 
 
 def test_the_final_option_is_scored_by_its_return_as_the_upper_level_sees_it():
-    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(alpha_l=1.0, linear_inputs="pitch"),
+    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(u_max=U_MAX, alpha_l=1.0, linear_inputs="pitch"),
                             hold_learning=True)
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0, head=-0.05))
@@ -264,7 +266,7 @@ def test_a_route_must_end_upright_and_match_the_robot():
 
 def test_pitch_inputs_give_the_linear_term_the_pitch_alone():
     net = INGnetParams(mu=(2.0,) * 3 + (0.5,) * 3)
-    ac = ActorCritic(ActorCriticParams(alpha_l=0.1, linear_inputs="pitch"), net, net, 2)
+    ac = ActorCritic(ActorCriticParams(u_max=U_MAX, alpha_l=0.1, linear_inputs="pitch"), net, net, 2)
     x = np.array([0.3, -1.0, 0.2, 2.0, -5.0, 1.0])
     assert ac.linear.shape == (2, 3) and np.allclose(ac.features(x), (0.3, 0.2, 1.0))
     with pytest.raises(ValueError, match="linear_inputs"):
@@ -283,7 +285,7 @@ def test_route_weights_round_trip_through_a_file(tmp_path):
 
 
 def test_a_frozen_agent_drives_with_the_linear_term_unexplored():
-    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(alpha_l=1.0, linear_inputs="pitch"),
+    p = dataclasses.replace(ROUTE, actor_critic=ActorCriticParams(u_max=U_MAX, alpha_l=1.0, linear_inputs="pitch"),
                             hold_learning=True)
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.module(1).ac.linear[:] = 0.2

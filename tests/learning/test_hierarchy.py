@@ -15,6 +15,7 @@ from standup.learning.episode import Observation
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.task import Outcome
 from standup.learning.weights import WeightsError, load_weights, read_weights, save_weights
+from tests.robot_constants import U_MAX, L, robot
 
 D = math.pi / 180
 
@@ -29,7 +30,7 @@ def lying():
 
 
 def test_first_subgoal_is_a_neighbour_and_achieving_it_pays_r_sub():
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(3))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(3))
     cmd = agent.start_trial(lying())
     start = agent.grid.cell(np.array([90, 0, 0]) * D)
     assert agent.cell == start and agent.grid.valid[start, agent.action]
@@ -47,7 +48,7 @@ def test_first_subgoal_is_a_neighbour_and_achieving_it_pays_r_sub():
 
 
 def test_fall_gives_the_module_minus_1_5_and_the_upper_level_nothing():
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0))
     agent.start_trial(lying())
     agent.step(obs(0.01, 97.0, 0.0, 5.0))
     module = agent.current
@@ -60,7 +61,7 @@ def test_fall_gives_the_module_minus_1_5_and_the_upper_level_nothing():
 
 
 def test_time_limit_is_two_seconds_per_upper_level_step():
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(1))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(1))
     agent.start_trial(lying())
     assert agent.step(obs(1.99, 98.0, 6.0, 9.0)) is not None
     assert agent.step(obs(2.0, 98.0, 6.0, 9.0)) is None          # 2 (T + 1) with T = 0 steps done
@@ -71,7 +72,7 @@ def _trained(trials=6, seed=0):
     from standup.learning.trainer import train
     from standup.sim_bus.learning_env import SimLearningEnv
 
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(seed))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(seed))
     env = SimLearningEnv(seed=seed)
     records = train(agent, env, trials)
     return agent, env, records
@@ -112,7 +113,7 @@ def test_bad_weight_files_are_refused_saying_why(tmp_path):
     with pytest.raises(WeightsError, match="another robot model"):
         load_weights(good, "robot-B")
     with pytest.raises(WeightsError, match="other agent parameters"):
-        load_weights(good, "robot-A", HRLParams(reach_deg=5.0))
+        load_weights(good, "robot-A", robot(HRLParams(reach_deg=5.0)))
     meta, arrays = read_weights(good)
     bad = dict(arrays)
     bad["q"] = bad["q"] + 1.0
@@ -229,7 +230,7 @@ def test_a_frozen_agent_learns_nothing():
 
 @pytest.mark.parametrize("reach, achieved", [("ball", False), ("cell", True)])
 def test_reach_ball_is_ten_degrees_and_cell_is_the_goals_grid_cell(reach, achieved):
-    agent = HierarchicalAgent(HRLParams(reach=reach), np.random.default_rng(3))
+    agent = HierarchicalAgent(robot(HRLParams(reach=reach)), np.random.default_rng(3))
     agent.start_trial(lying())
     g = np.degrees(agent.grid.point(agent.goal_cell))
     # 12 deg in theta_m and 12 deg in theta1 off the goal: 17 deg away, inside its cell
@@ -240,6 +241,25 @@ def test_reach_ball_is_ten_degrees_and_cell_is_the_goals_grid_cell(reach, achiev
     assert (len(agent.achieved) == 1) is achieved
     with pytest.raises(ValueError, match="reach"):
         HRLParams(reach="sphere")
+
+
+def test_the_robots_l_and_u_max_come_from_whoever_builds_the_agent():
+    from standup.config.loader import ConfigError
+    from standup.daemon.training import train as traincmd
+
+    with pytest.raises(ValueError, match="total_length and actor_critic.u_max"):
+        HierarchicalAgent(HRLParams(), np.random.default_rng(0))        # not given: refused
+    p = robot(HRLParams())
+    assert (p.total_length, p.actor_critic.u_max) == (L, U_MAX) == (0.7, 24.0)
+    with pytest.raises(ValueError, match="total_length: 0.8 is not the robot's"):
+        robot(HRLParams(total_length=0.8))
+    # the training config's loader gives both learners the robot model's
+    cfg, _ = traincmd.load_train_config(None)
+    for q in (cfg.agent, cfg.plain):
+        assert (q.total_length, q.actor_critic.u_max) == (L, U_MAX)
+    assert traincmd.load_train_config(None, {"agent.total_length": 0.70})[0] == cfg     # the robot's: allowed
+    with pytest.raises(ConfigError, match=r"agent.actor_critic.u_max: 20.0 is not the robot's .*leave it out"):
+        traincmd.load_train_config(None, {"agent.actor_critic.u_max": 20.0})
 
 
 def test_standup_train_stops_at_once_on_sigterm_and_sigint(tmp_path):

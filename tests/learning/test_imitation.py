@@ -20,6 +20,7 @@ from standup.learning.imitation import (
     via_points,
 )
 from standup.learning.qlambda import Grid
+from tests.robot_constants import L
 
 D = math.pi / 180
 
@@ -88,13 +89,14 @@ def test_values_are_the_teachers_discounted_height_reward_and_standing_on():
     n, dt, tau, y = 101, 0.01, 0.5, 0.35
     t = np.arange(n) * dt
     teacher = Teacher(t, np.zeros((n, 3)), np.zeros(n), np.full(n, y))
-    v = via_point_values(teacher, [0, 60], upper_tau=tau)
+    v = via_point_values(teacher, [0, 60], upper_tau=tau, total_length=L)
     for vk, k in zip(v, (0, 60)):
         m = n - 1 - k
         rect = sum(math.exp(-j * dt / tau) for j in range(m)) * 3.0 * y / 0.70 * dt
         assert vk == pytest.approx(rect + math.exp(-m * dt / tau) * 3.0 * tau)
     fallen = Teacher(t, np.zeros((n, 3)), np.zeros(n), np.full(n, y), stood=False)
-    assert via_point_values(fallen, [0], upper_tau=tau)[0] == pytest.approx(v[0] - math.exp(-1.0 / tau * 1.0) * 1.5)
+    assert (via_point_values(fallen, [0], upper_tau=tau, total_length=L)[0]
+            == pytest.approx(v[0] - math.exp(-1.0 / tau * 1.0) * 1.5))
 
 
 def test_seeded_action_values_lead_along_the_teachers_route():

@@ -12,6 +12,7 @@ from standup.learning.episode import Observation, TorqueCommand
 from standup.learning.plain import PlainAgent, PlainParams, plain_state, restore_plain
 from standup.learning.task import Outcome
 from standup.learning.trainer import train
+from tests.robot_constants import robot
 
 D = math.pi / 180
 
@@ -22,7 +23,7 @@ def obs(t, pitch_deg=95.0, hip_deg=0.0, rates=(0.0, 0.0), theta_m_deg=98.0, head
 
 
 def test_agent_commands_torque_in_range_and_learns_from_3_22_and_the_fall():
-    agent = PlainAgent(PlainParams(), np.random.default_rng(0))
+    agent = PlainAgent(robot(PlainParams()), np.random.default_rng(0))
     cmd = agent.start_trial(obs(0.0))
     assert isinstance(cmd, TorqueCommand) and abs(cmd.hip) < 24.0 and cmd.knee == 0.0
     assert cmd.hip_range == pytest.approx((-150 * D, 0.0))
@@ -53,7 +54,7 @@ def test_noise_follows_eq_3_21_with_m1_1000_m2_1500():
 def _run(seed: int, trials: int = 3):
     from standup.sim_bus.learning_env import SimLearningEnv
 
-    params = PlainParams(time_limit=0.6)
+    params = robot(PlainParams(time_limit=0.6))
     agent = PlainAgent(params, np.random.default_rng(seed))
     env = SimLearningEnv(seed=seed, one_joint=True)
     return agent, train(agent, env, trials)
@@ -98,7 +99,7 @@ def test_standup_train_runs_the_plain_agent_and_resumes(tmp_path):
 
     base, path = traincmd.load_train_config(None)
     cfg = dataclasses.replace(base, agent_kind="plain", trials=2, checkpoint_every=1,
-                              plain=PlainParams(time_limit=0.3))
+                              plain=robot(PlainParams(time_limit=0.3)))
     out = tmp_path / "run"
     summary = traincmd.train_seeds(cfg, path, out, [0], workers=1)
     assert [s["trials"] for s in summary["seeds"]] == [2]
@@ -116,7 +117,7 @@ def test_standup_train_runs_the_plain_agent_and_resumes(tmp_path):
         load_weights(out / "seed_0" / "final.npz", fp)
     with pytest.raises(WeightsError, match="other agent parameters"):
         traincmd.load_agent(out / "seed_0" / "final.npz", fp,
-                            dataclasses.replace(cfg3, plain=PlainParams(time_limit=0.4)), check_params=True)
+                            dataclasses.replace(cfg3, plain=robot(PlainParams(time_limit=0.4))), check_params=True)
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(WeightsError, match="truncated or corrupt"):
         traincmd.train_seeds(cfg, path, tmp_path / "other", [0], workers=1, init=tmp_path / "bad.npz")

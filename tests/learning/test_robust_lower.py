@@ -16,13 +16,14 @@ from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.ingnet import INGnet, INGnetParams
 from standup.learning.robust_lower import ActorDisturberCritic, RobustLowerParams
 from standup.learning.weights import WeightsError, load_weights, params_to_dict, read_weights, save_weights
+from tests.robot_constants import U_MAX, robot
 
 D = math.pi / 180
 NET = INGnetParams(mu=(2.0,) * 3 + (0.5,) * 3)
-AC = ActorCriticParams(alpha_c=0.05, alpha_a=0.04)
+AC = ActorCriticParams(u_max=U_MAX, alpha_c=0.05, alpha_a=0.04)
 ROBUST = RobustLowerParams(w_max=10.0, gamma=0.1, alpha_w=0.03, sigma_w=0.4)
-ROUTE = HRLParams(route_deg=((10.6, -138.6, 5.5), (0.0, 0.0, 0.0)), lower="robust", robust=ROBUST,
-                  upper="smdp", hold_learning=True)
+ROUTE = robot(HRLParams(route_deg=((10.6, -138.6, 5.5), (0.0, 0.0, 0.0)), lower="robust", robust=ROBUST,
+                        upper="smdp", hold_learning=True))
 
 
 def _net(centres, n_outputs, weights):

@@ -24,6 +24,7 @@ from standup.daemon.sessions.calibration import MOVING_DEG_S
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import robot_fingerprint, save_weights
 from standup.sim_bus.config import load_robot_config
+from tests.robot_constants import robot
 
 SCHEMA_FILE = Path(__file__).parents[2] / "daemon" / "remote" / "commands.schema.json"
 
@@ -125,7 +126,7 @@ def test_a_client_with_only_the_json_schema_sends_every_command_in_every_form(da
     # the weights file the schema's example names, for `load` (a learner of this robot)
     toml = default_path("robot.toml")
     save_weights(tmp_path / "weights" / payload["load"][0]["name"],
-                 HierarchicalAgent(HRLParams(), np.random.default_rng(0)),
+                 HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0)),
                  robot_fingerprint(load_robot_config(toml).model.path, toml))
     assert c.ask("status")["status"]["state"] == "IDLE"
     assert c.ask("schema") == c.schema                  # the daemon serves the file's schema

@@ -13,6 +13,7 @@ import zenoh
 from standup.daemon.remote.client import client_config
 from standup.daemon.runtime.states import State
 from tests.remote.conftest import ctl
+from tests.robot_constants import robot
 
 SEQ = "--sequence=-100,20;-140,25;-60,10;0,0"
 
@@ -234,7 +235,7 @@ def test_load_weights_switch_to_learned_save_and_refuse_bad_files(served, tmp_pa
     s = served()
     toml = default_path("robot.toml")
     fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0))
     wdir = tmp_path / "weights"
     wdir.mkdir()
     good = save_weights(wdir / "good.npz", agent, fp, {"seed": 7})
@@ -272,7 +273,7 @@ def test_save_and_load_stay_in_the_weights_directory_and_replace_only_weights(se
     wdir.mkdir()
     toml = default_path("robot.toml")
     fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
-    save_weights(wdir / "good.npz", HierarchicalAgent(HRLParams(), np.random.default_rng(0)), fp)
+    save_weights(wdir / "good.npz", HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0)), fp)
     (wdir / "notes.npz").write_text("not weights")
     outside = tmp_path / "outside.npz"
     outside.write_text("outside")

@@ -20,6 +20,7 @@ from standup.learning.hierarchy import HierarchicalAgent, HRLParams
 from standup.learning.weights import read_weights, save_weights
 from tests.daemon.test_process import edit_toml
 from tests.remote.conftest import STANDUP, free_port
+from tests.robot_constants import robot
 
 
 class Daemon:
@@ -71,7 +72,7 @@ def rows_of(d: Path) -> list[dict]:
 def test_a_session_stopped_by_sigterm_mid_trial_resumes_from_its_checkpoint(tmp_path):
     port = free_port()
     store = LearnerStore(default_path("robot.toml"))
-    weights = save_weights(tmp_path / "sim.npz", HierarchicalAgent(HRLParams(), np.random.default_rng(0)),
+    weights = save_weights(tmp_path / "sim.npz", HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0)),
                            store.fingerprint, {"seed": 0})
     conf = tmp_path / "daemon.toml"
     conf.write_text(default_path("daemon.toml").read_text())

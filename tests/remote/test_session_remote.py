@@ -15,6 +15,7 @@ from standup.learning.weights import read_weights, robot_fingerprint, save_weigh
 from standup.sim_bus.config import load_robot_config
 from tests.remote.conftest import ctl
 from tests.remote.test_remote import raw_client
+from tests.robot_constants import robot
 
 
 def test_learning_start_payloads_and_a_session_stopped_cleanly(served, tmp_path):
@@ -22,7 +23,7 @@ def test_learning_start_payloads_and_a_session_stopped_cleanly(served, tmp_path)
                                                               weights_dir=str(tmp_path)))
     toml = default_path("robot.toml")
     fp = robot_fingerprint(load_robot_config(toml).model.path, toml)
-    weights = save_weights(tmp_path / "w.npz", HierarchicalAgent(HRLParams(), np.random.default_rng(0)), fp)
+    weights = save_weights(tmp_path / "w.npz", HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0)), fp)
     assert ctl(s, "arm")[0] == 0
     bad = [({"learning": True, "sequence_deg": [[0, 0]]}, "unknown payload key(s) 'sequence_deg'"),
            ({"learning": False}, "'learning': expected true"),

@@ -29,6 +29,7 @@ from standup.daemon.telemetry.recording import ROBOT_FRAME
 from standup.drivers.kinematics import Kinematics
 from tests.daemon.conftest import QUICK_RESET, request, run_ticks
 from tests.remote.conftest import ctl
+from tests.robot_constants import robot
 
 
 def rrd_rows(path) -> dict[str, int]:
@@ -245,7 +246,7 @@ def test_learned_controller_streams_td_error_and_value(hil, tmp_path):
     tel = Telemetry(TelemetryConfig(every=1), "l", tmp_path / "l.rrd")
     tel.attach(spine)
     run_ticks(spine, 20)
-    agent = HierarchicalAgent(HRLParams(), np.random.default_rng(0))
+    agent = HierarchicalAgent(robot(HRLParams()), np.random.default_rng(0))
     request(spine, lambda: spine.switch(LearnedController(agent)))
     request(spine, spine.arm)
     run_ticks(spine, 600)
