@@ -3,10 +3,11 @@
 `load_robot_model(robot.toml)` reads the robot's description: the URDF that robot.toml names (three
 links, two revolute joints about +-y, the contact frames; `load_urdf`) and the constants the URDF
 cannot hold, which the controller needs as much as the simulator does: the motor's torque limit
-(u_max, sec. 3.2.3) and the encoders' counts per revolution. The simulator's own tables in the same
-file (physics, contact, friction, sensor noise) are not read here: they are `sim_bus.config`'s, and
-the hardware path (drivers, the daemon) never loads them. The plain-float chain built from this
-model is `standup.model.chain.PlanarChain`.
+(u_max, sec. 3.2.3), the encoders' counts per revolution and the stiffness of the mechanical stops
+at the URDF's joint limits (the daemon's calibration presses against them). The simulator's own
+tables in the same file (physics, contact, friction, sensor noise, the stops' damping) are not read
+here: they are `sim_bus.config`'s, and the hardware path (drivers, the daemon) never loads them.
+The plain-float chain built from this model is `standup.model.chain.PlanarChain`.
 """
 
 from __future__ import annotations
@@ -47,12 +48,13 @@ class UrdfModel:
 
 @dataclass(frozen=True)
 class RobotModel:
-    """The robot as every layer sees it: the URDF's links and frames, u_max (N m) and the encoder
-    resolution (counts per joint revolution)."""
+    """The robot as every layer sees it: the URDF's links and frames, u_max (N m), the encoder
+    resolution (counts per joint revolution) and the joint stops' stiffness (N m/rad)."""
 
     urdf: UrdfModel
     torque_limit: float             # u_max, N m per joint (sec. 3.2.3)
     counts_per_rev: int
+    stop_stiffness: float           # N m/rad, robot.toml [joint_stops] stiffness
 
     @property
     def total_length(self) -> float:
@@ -74,6 +76,11 @@ class _Sensors:
 
 
 @dataclass(frozen=True)
+class _JointStops:
+    stiffness: float = bounded(0.0, 1e5)
+
+
+@dataclass(frozen=True)
 class _Constants:
     """The part of robot.toml this module reads (the same keys and ranges sim_bus.config checks
     for the whole file)."""
@@ -81,6 +88,7 @@ class _Constants:
     urdf: str
     torque_limit: float = bounded(0.0, 200.0, lo_open=True)
     sensors: _Sensors | None = None
+    joint_stops: _JointStops | None = None
 
 
 def load_robot_model(path: str | Path | None = None) -> RobotModel:
@@ -96,10 +104,16 @@ def load_robot_model(path: str | Path | None = None) -> RobotModel:
         # simulated robot's, checked by sim_bus.config
         picked["sensors"] = {"encoder": {k: v for k, v in enc.items() if k == "counts_per_rev"}
                              if isinstance(enc, dict) else enc}
+    stops = data.get("joint_stops")
+    if isinstance(stops, dict) and "stiffness" in stops:
+        picked["joint_stops"] = {"stiffness": stops["stiffness"]}     # the damping is the simulator's
     c = from_dict(_Constants, picked, path)
     if c.sensors is None:
         raise ConfigError(path, "sensors.encoder", "missing (required)")
-    return RobotModel(load_urdf((path.parent / c.urdf).resolve()), c.torque_limit, c.sensors.encoder.counts_per_rev)
+    if c.joint_stops is None:
+        raise ConfigError(path, "joint_stops.stiffness", "missing (required)")
+    return RobotModel(load_urdf((path.parent / c.urdf).resolve()), c.torque_limit, c.sensors.encoder.counts_per_rev,
+                      c.joint_stops.stiffness)
 
 
 def _num(file: Path, key: str, text: str | None, lo: float | None = None, lo_open: bool = False) -> float:

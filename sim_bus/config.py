@@ -2,7 +2,8 @@
 
 `load_robot_config()` validates the whole file once (file and key named on any error) and returns
 a frozen `RobotConfig`; the physics and sensor models take the parts they need. The robot itself
-(the URDF, u_max, the encoders) is `standup.model.robot`'s, read through `load_robot_model`.
+(the URDF, u_max, the encoders, the joint stops' stiffness) is `standup.model.robot`'s, read through
+`load_robot_model`.
 """
 
 from __future__ import annotations

@@ -78,7 +78,7 @@ from standup.daemon.sessions.session import REST_AVERAGE, Writer, utc_stamp
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
 from standup.learning.weights import write_atomic
-from standup.sim_bus.config import load_robot_config
+from standup.model.robot import load_robot_model
 
 log = logging.getLogger("standup.daemon")
 
@@ -490,10 +490,10 @@ class Calibrator:
 
     def __init__(self, cfg: DaemonConfig, config_dir: Path) -> None:
         self.cfg = cfg
-        robot = load_robot_config(config_dir / cfg.robot)
-        knee, hip = robot.model.joint_limit
-        self.stops = Stops(hip, knee, robot.joint_stops.stiffness)
-        self.urdf = robot.model.path
+        robot = load_robot_model(config_dir / cfg.robot)
+        knee, hip = robot.urdf.joint_limit
+        self.stops = Stops(hip, knee, robot.stop_stiffness)
+        self.urdf = robot.urdf.path
         self.kin = Kinematics(self.urdf)             # the control thread's (theta_m, the return's g)
         self.path = calibration_path(cfg)
         self.current = load_calibration(self.path, cfg)        # ConfigError: start-up stops

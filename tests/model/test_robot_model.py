@@ -16,7 +16,7 @@ from standup.model.robot import load_robot_model
 
 def test_the_bundled_robot():
     robot = load_robot_model()
-    assert robot.torque_limit == 24.0 and robot.counts_per_rev > 0
+    assert robot.torque_limit == 24.0 and robot.counts_per_rev > 0 and robot.stop_stiffness == 300.0
     assert [lp.name for lp in robot.urdf.links] == ["link3", "link2", "link1"]
     assert robot.total_length == Kinematics(robot.urdf.path).total_length == 0.7
 
@@ -26,12 +26,16 @@ def test_the_simulator_tables_are_not_read(config_copy):
     # path does not depend on it.
     path = config_copy("robot.toml", r"^normal_stiffness = .*$", "normal_stiffness = -1.0")
     assert load_robot_model(path).counts_per_rev == load_robot_model().counts_per_rev
+    path = config_copy("robot.toml", r"^damping = 3.0 .*$", "damping = -1.0")      # the stops' damping
+    assert load_robot_model(path).stop_stiffness == load_robot_model().stop_stiffness
 
 
 @pytest.mark.parametrize("pattern, replacement, key", [
     (r"^counts_per_rev = .*$", "counts_per_rev = 3", "sensors.encoder.counts_per_rev"),
     (r"^torque_limit = .*$", "", "torque_limit"),
     (r"^urdf = .*$", 'urdf = "absent.urdf"', "-"),
+    (r"^stiffness = 300.0 .*$", "stiffness = -1.0", "joint_stops.stiffness"),
+    (r"^stiffness = 300.0 .*$", "", "joint_stops.stiffness"),
 ])
 def test_a_bad_robot_constant_names_the_key(config_copy, pattern, replacement, key):
     path = config_copy("robot.toml", pattern, replacement)
