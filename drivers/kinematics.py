@@ -14,7 +14,11 @@ rules' three questions of a tick, costs 2.0-2.5 us of CPU against 17-18 us throu
 (centerOfMass, updateFramePlacements, five frame reads; measured on a busy core, 2026-12-22).
 Why the same order matters: the stand-up's outcome is chaotic in small changes
 (docs/DESIGN.md), so a last-bit difference in theta_m would change the trial records after a
-few trials.
+few trials. The robot model's plain-float chain (standup.model.chain.PlanarChain, what the
+simulator's bookkeeping and L come from) agrees with Pinocchio to 1e-12
+(tests/model/test_robot_model.py) but sums in another order: its theta_m and head height differ
+from these in the last bits at 43 % and 55 % of 2000 random postures. The per-tick path keeps
+Pinocchio's order; the robot's constants (L, u_max) are the model's, not this module's.
 """
 
 from __future__ import annotations
@@ -115,7 +119,6 @@ class Kinematics:
         self.contact_height = contact_height
         self._above: list[float] | None = None
         self._chain, self._frames = self._planar_chain()
-        self.total_length = self._length()
 
     def _planar_chain(self) -> tuple[np.ndarray, np.ndarray]:
         """`_posture`'s arrays from the model, which must be the robot's planar chain: the root
@@ -222,8 +225,3 @@ class Kinematics:
         """(head, hip) heights in m above the foot centre."""
         _, head, hip_height = self.task_state(pitch, hip, knee)
         return head, hip_height
-
-    def _length(self) -> float:
-        """Total length L of the straight robot, foot centre to head (eq. 3.10, 3.22), m."""
-        head, _ = self.heights(0.0, 0.0, 0.0)
-        return head

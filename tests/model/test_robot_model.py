@@ -18,7 +18,7 @@ def test_the_bundled_robot():
     robot = load_robot_model()
     assert robot.torque_limit == 24.0 and robot.counts_per_rev > 0 and robot.stop_stiffness == 300.0
     assert [lp.name for lp in robot.urdf.links] == ["link3", "link2", "link1"]
-    assert robot.total_length == Kinematics(robot.urdf.path).total_length == 0.7
+    assert robot.total_length == Kinematics(robot.urdf.path).heights(0.0, 0.0, 0.0)[0] == 0.7   # Pinocchio's head
 
 
 def test_the_simulator_tables_are_not_read(config_copy):
