@@ -8,7 +8,7 @@ by how often they stand the robot up with learning off.
    three-link robot) those of `standup train --config config/train-route.toml --out
    bench/runs/route [--seeds N]` in bench/runs/route/seed_S/{final,best}.npz; E2b (the one-joint
    robot) those of the E2b reproduction's runs that reached 10 stand-ups,
-   bench/weights/E2b/seed_S/{checkpoint,best}.npz; and any `--also` files (the route runs'
+   config/weights-E2b/seed_S/{checkpoint,best}.npz; and any `--also` files (the route runs'
    weights tuned over drawn robots by bench/tune_final.py).
 2. Each is run frozen (no learning) on the offline simulated robot for `--eval` trials, each
    from a start like the daemon's reset, without exploration noise and with sigma = 0.05 (sec.
@@ -52,7 +52,8 @@ from standup.sim_bus.learning_env import Randomization, SimLearningEnv  # noqa: 
 
 #: Where each experiment's runs keep their weights, and what `--install` replaces.
 SOURCES = {"route": (HERE / "runs" / "route", {"final": "final", "best": "best"}, "demo-weights.npz"),
-           "E2b": (HERE / "weights" / "E2b", {"final": "checkpoint", "best": "best"}, "demo-weights-one-joint.npz")}
+           "E2b": (HERE.parent / "config" / "weights-E2b", {"final": "checkpoint", "best": "best"},
+                   "demo-weights-one-joint.npz")}
 
 
 def session_config(trials: int) -> traincmd.TrainConfig:

@@ -34,8 +34,8 @@ drawn robots by `bench/tune_final.py --from bench/runs/route/seed_S/final.npz --
 bench/runs/tune/seed_S` (bench/runs/tune/seed_S/final.npz; the bundled weights are seed 0's,
 config/DEMO.md); "route", those runs' final weights untuned (bench/runs/route/seed_S/final.npz);
 "E2b", the one-joint weights of the E2b reproduction's successful seeds
-(bench/weights/E2b/seed_S/checkpoint.npz). The two-joint sources' from-scratch runs are the
-same runs (bench/runs/E5/scratch/).
+(config/weights-E2b/seed_S/checkpoint.npz, see config/WEIGHTS.md). The two-joint sources'
+from-scratch runs are the same runs (bench/runs/E5/scratch/).
 Thesis: 6 of 7 runs stood within 200 trials, 164 trials on average to the 5th success.
 
 Runs in bench/runs/E5/<source>/<robot>/<kind>/seed_S/ (session directory, .rrd, demo.json); a
@@ -85,7 +85,7 @@ def source_weights(source: str) -> dict[int, Path]:
         return {int(d.name.split("_")[1]): d / "final.npz"
                 for d in sorted(runs.glob("seed_*")) if (d / "final.npz").exists() and tuning_done(d)}
     res = json.loads((HERE / "results" / f"{source}.json").read_text())
-    return {r["seed"]: HERE / "weights" / source / f"seed_{r['seed']}" / "checkpoint.npz"
+    return {r["seed"]: HERE.parent / "config" / f"weights-{source}" / f"seed_{r['seed']}" / "checkpoint.npz"
             for r in res["runs"] if r["trial_of_10th_success"] is not None}
 
 

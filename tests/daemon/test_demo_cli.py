@@ -106,7 +106,7 @@ def test_ctrl_c_stops_the_demo_cleanly_with_the_trials_so_far(tmp_path):
 def test_a_robot_on_its_back_is_turned_over_and_the_session_resumed(tmp_path):
     # These weights (an E2b run's final ones), frozen and without noise, throw the robot over
     # its foot onto its back in their first trial on this robot.
-    weights = Path(__file__).parents[2] / "bench" / "weights" / "E2b" / "seed_3" / "checkpoint.npz"
+    weights = Path(__file__).parents[2] / "config" / "weights-E2b" / "seed_3" / "checkpoint.npz"
     p = run("demo", "--frozen", "--schedule", "none", "--weights", str(weights), "--trials", "3",
             "--successes", "0", "--out", str(tmp_path / "d"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
