@@ -22,9 +22,12 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")     # a config schema: a dataclass
 
 
 NOT_FOUND = "file not found"      # the message of a ConfigError for a file that is not there
@@ -126,7 +129,7 @@ def _convert(tp: Any, value: Any, file: str | Path, key: str, meta: typing.Mappi
             return None
         inner = [a for a in args if a is not type(None)]
         return _convert(inner[0], value, file, key, meta)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return from_dict(tp, value, file, key + ".")
     if origin is dict:
         if not isinstance(value, dict):

@@ -16,6 +16,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from standup.config import default_path
 from standup.config.loader import ConfigError, bounded, from_dict, read_toml
@@ -97,7 +98,7 @@ def load_robot_model(path: str | Path | None = None) -> RobotModel:
     path = Path(path) if path is not None else default_path("robot.toml")
     data = read_toml(path)
     sensors = data.get("sensors")
-    picked = {k: data[k] for k in ("urdf", "torque_limit") if k in data}
+    picked: dict[str, Any] = {k: data[k] for k in ("urdf", "torque_limit") if k in data}
     if isinstance(sensors, dict) and "encoder" in sensors:
         enc = sensors["encoder"]
         # the counts only: the rest of the table (a simulated encoder's zero offset) is the
@@ -190,21 +191,21 @@ def load_urdf(path: str | Path) -> UrdfModel:
         limits.append(upper)
     # Fixed frames: contact points and anything else, expressed in their parent link.
     frames: dict[str, tuple[str, float, float]] = {name: (name, 0.0, 0.0) for name in LINKS}
-    for jname, j in joints.items():
+    for fixed, j in joints.items():
         if j.get("type") != "fixed":
             continue
-        parent = j.find("parent")
-        child = j.find("child")
-        pname = None if parent is None else parent.get("link")
-        if pname not in LINKS:
-            raise ConfigError(path, f"joint[{jname}]/parent@link", f"expected one of {', '.join(LINKS)}")
+        parent_el = j.find("parent")
+        child_el = j.find("child")
+        pname = None if parent_el is None else parent_el.get("link")
+        if pname is None or pname not in LINKS:
+            raise ConfigError(path, f"joint[{fixed}]/parent@link", f"expected one of {', '.join(LINKS)}")
         origin = j.find("origin")
-        xyz = _vec(path, f"joint[{jname}]/origin@xyz", None if origin is None else origin.get("xyz"))
+        xyz = _vec(path, f"joint[{fixed}]/origin@xyz", None if origin is None else origin.get("xyz"))
         if abs(xyz[1]) > 1e-12:
-            raise ConfigError(path, f"joint[{jname}]/origin@xyz", "frames must lie in the x-z plane (y = 0)")
-        cname = None if child is None else child.get("link")
-        if cname not in links:
-            raise ConfigError(path, f"joint[{jname}]/child@link", f"{cname!r} is not a link of this URDF")
+            raise ConfigError(path, f"joint[{fixed}]/origin@xyz", "frames must lie in the x-z plane (y = 0)")
+        cname = None if child_el is None else child_el.get("link")
+        if cname is None or cname not in links:
+            raise ConfigError(path, f"joint[{fixed}]/child@link", f"{cname!r} is not a link of this URDF")
         frames[cname] = (pname, xyz[0], xyz[2])
     if "head" not in frames:
         raise ConfigError(path, "link[head]", "missing (required: the end of link1)")
