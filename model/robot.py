@@ -3,10 +3,11 @@
 `load_robot_model(robot.toml)` reads the robot's description: the URDF that robot.toml names (three
 links, two revolute joints about +-y, the contact frames; `load_urdf`) and the constants the URDF
 cannot hold, which the controller needs as much as the simulator does: the motor's torque limit
-(u_max, sec. 3.2.3) and the encoders' counts per revolution. The simulator's own tables in the same
-file (physics, contact, friction, sensor noise) are not read here: they are `sim_bus.config`'s, and
-the hardware path (drivers, the daemon) never loads them. The plain-float chain built from this
-model is `standup.model.chain.PlanarChain`.
+(u_max, sec. 3.2.3), the encoders' counts per revolution and the stiffness of the mechanical stops
+at the URDF's joint limits (the daemon's calibration presses against them). The simulator's own
+tables in the same file (physics, contact, friction, sensor noise, the stops' damping) are not read
+here: they are `sim_bus.config`'s, and the hardware path (drivers, the daemon) never loads them.
+The plain-float chain built from this model is `standup.model.chain.PlanarChain`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from standup.config import default_path
 from standup.config.loader import ConfigError, bounded, from_dict, read_toml
@@ -47,12 +49,13 @@ class UrdfModel:
 
 @dataclass(frozen=True)
 class RobotModel:
-    """The robot as every layer sees it: the URDF's links and frames, u_max (N m) and the encoder
-    resolution (counts per joint revolution)."""
+    """The robot as every layer sees it: the URDF's links and frames, u_max (N m), the encoder
+    resolution (counts per joint revolution) and the joint stops' stiffness (N m/rad)."""
 
     urdf: UrdfModel
     torque_limit: float             # u_max, N m per joint (sec. 3.2.3)
     counts_per_rev: int
+    stop_stiffness: float           # N m/rad, robot.toml [joint_stops] stiffness
 
     @property
     def total_length(self) -> float:
@@ -74,6 +77,11 @@ class _Sensors:
 
 
 @dataclass(frozen=True)
+class _JointStops:
+    stiffness: float = bounded(0.0, 1e5)
+
+
+@dataclass(frozen=True)
 class _Constants:
     """The part of robot.toml this module reads (the same keys and ranges sim_bus.config checks
     for the whole file)."""
@@ -81,6 +89,7 @@ class _Constants:
     urdf: str
     torque_limit: float = bounded(0.0, 200.0, lo_open=True)
     sensors: _Sensors | None = None
+    joint_stops: _JointStops | None = None
 
 
 def load_robot_model(path: str | Path | None = None) -> RobotModel:
@@ -89,17 +98,23 @@ def load_robot_model(path: str | Path | None = None) -> RobotModel:
     path = Path(path) if path is not None else default_path("robot.toml")
     data = read_toml(path)
     sensors = data.get("sensors")
-    picked = {k: data[k] for k in ("urdf", "torque_limit") if k in data}
+    picked: dict[str, Any] = {k: data[k] for k in ("urdf", "torque_limit") if k in data}
     if isinstance(sensors, dict) and "encoder" in sensors:
         enc = sensors["encoder"]
         # the counts only: the rest of the table (a simulated encoder's zero offset) is the
         # simulated robot's, checked by sim_bus.config
         picked["sensors"] = {"encoder": {k: v for k, v in enc.items() if k == "counts_per_rev"}
                              if isinstance(enc, dict) else enc}
+    stops = data.get("joint_stops")
+    if isinstance(stops, dict) and "stiffness" in stops:
+        picked["joint_stops"] = {"stiffness": stops["stiffness"]}     # the damping is the simulator's
     c = from_dict(_Constants, picked, path)
     if c.sensors is None:
         raise ConfigError(path, "sensors.encoder", "missing (required)")
-    return RobotModel(load_urdf((path.parent / c.urdf).resolve()), c.torque_limit, c.sensors.encoder.counts_per_rev)
+    if c.joint_stops is None:
+        raise ConfigError(path, "joint_stops.stiffness", "missing (required)")
+    return RobotModel(load_urdf((path.parent / c.urdf).resolve()), c.torque_limit, c.sensors.encoder.counts_per_rev,
+                      c.joint_stops.stiffness)
 
 
 def _num(file: Path, key: str, text: str | None, lo: float | None = None, lo_open: bool = False) -> float:
@@ -176,21 +191,21 @@ def load_urdf(path: str | Path) -> UrdfModel:
         limits.append(upper)
     # Fixed frames: contact points and anything else, expressed in their parent link.
     frames: dict[str, tuple[str, float, float]] = {name: (name, 0.0, 0.0) for name in LINKS}
-    for jname, j in joints.items():
+    for fixed, j in joints.items():
         if j.get("type") != "fixed":
             continue
-        parent = j.find("parent")
-        child = j.find("child")
-        pname = None if parent is None else parent.get("link")
-        if pname not in LINKS:
-            raise ConfigError(path, f"joint[{jname}]/parent@link", f"expected one of {', '.join(LINKS)}")
+        parent_el = j.find("parent")
+        child_el = j.find("child")
+        pname = None if parent_el is None else parent_el.get("link")
+        if pname is None or pname not in LINKS:
+            raise ConfigError(path, f"joint[{fixed}]/parent@link", f"expected one of {', '.join(LINKS)}")
         origin = j.find("origin")
-        xyz = _vec(path, f"joint[{jname}]/origin@xyz", None if origin is None else origin.get("xyz"))
+        xyz = _vec(path, f"joint[{fixed}]/origin@xyz", None if origin is None else origin.get("xyz"))
         if abs(xyz[1]) > 1e-12:
-            raise ConfigError(path, f"joint[{jname}]/origin@xyz", "frames must lie in the x-z plane (y = 0)")
-        cname = None if child is None else child.get("link")
-        if cname not in links:
-            raise ConfigError(path, f"joint[{jname}]/child@link", f"{cname!r} is not a link of this URDF")
+            raise ConfigError(path, f"joint[{fixed}]/origin@xyz", "frames must lie in the x-z plane (y = 0)")
+        cname = None if child_el is None else child_el.get("link")
+        if cname is None or cname not in links:
+            raise ConfigError(path, f"joint[{fixed}]/child@link", f"{cname!r} is not a link of this URDF")
         frames[cname] = (pname, xyz[0], xyz[2])
     if "head" not in frames:
         raise ConfigError(path, "link[head]", "missing (required: the end of link1)")
