@@ -238,7 +238,7 @@ def servo_steps(route: tuple[tuple[float, ...], ...]) -> np.ndarray:
 
 
 def rollout_modules(env, theta: np.ndarray, route: tuple[tuple[float, ...], ...], noise_seed: int = 0,
-                    inputs: str = "pitch") -> Rollout:
+                    inputs: str = "pitch", goal_rate: float = 0.0) -> Rollout:
     """One trial in the learner's own form (learning.hierarchy): one module per posture of the
     route, each servoing toward its posture's (theta1, theta2) with eq. 4.41's term b phi + c
     added inside h (3.18), phi = (theta0, 0.1 theta0_dot) with `inputs` = "pitch" or every
@@ -246,21 +246,26 @@ def rollout_modules(env, theta: np.ndarray, route: tuple[tuple[float, ...], ...]
     of `theta` per module (hip's, then knee's); a module hands over when the posture is within
     10 deg (sec. 3.2.3), the last one holds to the end. What the chapter-4 lower level with the
     linear term on every option (`linear_modules = "all"`, `linear_inputs` = `inputs`) can
-    represent without its INGnet."""
+    represent without its INGnet. `goal_rate` > 0 (deg/s) rate-limits the servo's goal: it
+    starts at the measured joint angles and moves toward the module's posture at most that fast
+    (as the daemon's reset ramps), instead of jumping to it."""
     env.robot.sensors.reseed(np.random.default_rng([noise_seed, 0x6A1D]))
     o = env.reset()
     terms = theta.reshape(len(route), 2, n_features(inputs))
     i, path = 0, []
+    goal = np.array((o.x[1], o.x[2]), dtype=float) / D
+    step = goal_rate * env.learning_dt
     while o.outcome is None and o.t < TRIAL_S:
         u = route[i]
         if i < len(route) - 1 and math.dist((o.theta_m / D, o.x[1] / D, o.x[2] / D), u) < REACH_DEG:
             i += 1
             u = route[i]
+        goal = goal + np.clip(np.array(u[1:]) - goal, -step, step) if step > 0 else np.array(u[1:], dtype=float)
         x = np.asarray(o.x, dtype=float)
         phi = (np.array((x[0], 0.1 * x[3], 1.0)) if inputs == "pitch"
                else np.concatenate((x[:3], 0.1 * x[3:], (1.0,))))
         f = terms[i] @ phi
-        o = env.advance(ServoCommand(u[1] * D, u[2] * D, float(f[0]), float(f[1])))
+        o = env.advance(ServoCommand(goal[0] * D, goal[1] * D, float(f[0]), float(f[1])))
         path.append((o.theta_m / D, o.x[1] / D, o.x[2] / D))
     return Rollout(np.array(path), o.outcome.value if o.outcome is not None else "time limit")
 
@@ -280,6 +285,7 @@ class SearchParams:
     free: str = "all"             # "all" | "hold": which parameters the search moves
     controller: str = "open"      # "open" (knots, then the hold) | "modules" (rollout_modules)
     linear_inputs: str = "pitch"  # the modules' features: "pitch" | "all" (rollout_modules)
+    goal_rate: float = 0.0        # deg/s: the modules' servo goal rate-limited (0: it jumps)
 
 
 def n_features(inputs: str) -> int:
@@ -289,7 +295,7 @@ def n_features(inputs: str) -> int:
 
 def run(env, theta: np.ndarray, route, noise_seed: int, p: SearchParams) -> Rollout:
     if p.controller == "modules":
-        return rollout_modules(env, theta, route, noise_seed, p.linear_inputs)
+        return rollout_modules(env, theta, route, noise_seed, p.linear_inputs, p.goal_rate)
     return rollout(env, theta, noise_seed)
 
 
@@ -442,6 +448,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="open-loop knots and a hold, or the learner's modules (rollout_modules)")
     ap.add_argument("--linear-inputs", default="pitch", choices=("pitch", "all"),
                     help="with --controller modules: the linear term's features (rollout_modules)")
+    ap.add_argument("--goal-rate", type=float, default=0.0,
+                    help="deg/s, with --controller modules: the servo goal's rate limit (0: none)")
     ap.add_argument("--free", default="all", choices=("all", "hold"), help="which parameters the search moves")
     ap.add_argument("--sigma-goal", type=float, default=SearchParams.sigma_goal, help="deg, the knots' initial spread")
     ap.add_argument("--init-from", default=None,
@@ -456,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     p = SearchParams(generations=a.generations, population=a.population, elite=max(2, a.population // 4),
                      noise_seeds=a.noise_seeds, sigma_goal=a.sigma_goal, free=a.free, controller=a.controller,
-                     linear_inputs=a.linear_inputs)
+                     linear_inputs=a.linear_inputs, goal_rate=a.goal_rate)
     runs = Path(a.runs)
     runs.mkdir(parents=True, exist_ok=True)
     env = SimLearningEnv(seed=0)
@@ -486,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
                 if route is None:
                     raise SystemExit("--controller modules needs a route")
                 init = np.zeros(2 * n_features(p.linear_inputs) * len(route))   # the learner's start: no term
-                start = "servo" if p.linear_inputs == "pitch" else "servo-all"
+                start = ("servo" if p.linear_inputs == "pitch" else "servo-all") + (
+                    f"-rate{p.goal_rate:g}" if p.goal_rate > 0 else "")
             if route is None and start != "throw":
                 continue
             if a.init_from:
@@ -501,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
             results["searches"][key] = {
                 "route": [list(x) for x in route] if route else "all", "start": start,
                 "controller": p.controller, "linear_inputs": p.linear_inputs if p.controller == "modules" else None,
+                "goal_rate_deg_s": p.goal_rate if p.controller == "modules" else None,
                 "free": p.free, "population": p.population,
                 "sigma_goal_deg": p.sigma_goal, "noise_seeds_scored": p.noise_seeds,
                 "init": st["init"], "generations": st["generation"], "evaluations": st["evaluations"],
