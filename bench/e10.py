@@ -23,6 +23,10 @@ CAN path.
    reset, no noise, robot.toml with the hip's Coulomb friction at 0.5 or 3.0 N m): a second
    count, beside the daemon's.
 
+`--friction-scan` adds the frozen controllers' offline counts on robots between the two (hip
+Coulomb friction 0.5, 1.0, ... 3.0 N m, `--scan-trials` each, cached like the offline counts):
+where each controller stops standing up, not only whether it does at 3.0 N m.
+
 `--collect` runs nothing and counts what the daemon's runs did so far (a run cut by a deadline
 counts its finished trials; "trials_done" then says how many each did) and the offline counts
 kept; `--offline-only` runs the offline counts alone. Summary
@@ -64,6 +68,8 @@ ROBOTS = {"learned_env": "sim-e10.toml", "new_env": "sim-e10-new.toml"}
 #: the same robots offline: robot.toml with the hip's Coulomb friction (N m) drawn at this value
 HIP_COULOMB = {"learned_env": 0.5, "new_env": 3.0}
 RUNS = HERE / "runs" / "E10"
+#: N m: the hip Coulomb frictions of --friction-scan, from the learned robot's to the new one's
+SCAN_COULOMB = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 
 
 def train(variant: str, seed: int) -> Path:
@@ -105,6 +111,19 @@ def offline_count(weights: Path, env: str, trials: int, compute: bool) -> tuple[
     return int(best["stood"]), int(best["trials"])
 
 
+def scan_count(weights: Path, hip_coulomb: float, trials: int) -> int:
+    """Stand-ups of the frozen controller offline (as `offline_count`) with the hip's Coulomb
+    friction at `hip_coulomb` N m; cached in bench/runs/E10/offline/."""
+    sha = hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
+    cache = RUNS / "offline" / f"{sha}-hip{hip_coulomb:g}-{trials}.json"
+    if not cache.exists():
+        res = evaluate(weights, trials, 0.0, randomization=Randomization(
+            hip_coulomb=(hip_coulomb,) * 2, start_jitter_deg=3.0))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps(res | {"weights": str(weights)}) + "\n")
+    return int(json.loads(cache.read_text())["stood"])
+
+
 def plot(ours: dict, offline: dict, path: Path) -> None:
     import matplotlib
 
@@ -142,6 +161,9 @@ def main() -> int:
     ap.add_argument("--offline-only", action="store_true",
                     help="run nothing through the daemon (count its runs so far); the offline counts as usual")
     ap.add_argument("--offline-trials", type=int, help="offline trials per controller and robot (default: --trials)")
+    ap.add_argument("--friction-scan", action="store_true",
+                    help="also count offline on hip Coulomb friction 0.5, 1.0, ... 3.0 N m (friction_scan_offline)")
+    ap.add_argument("--scan-trials", type=int, default=20, help="offline trials per friction of --friction-scan")
     a = ap.parse_args()
     weights = {v: train(v, a.seed) for v in a.variants}
     jobs = [(v, env) for v in a.variants for env in ROBOTS]
@@ -175,6 +197,9 @@ def main() -> int:
            "robots": {env: f"config/{sim}" for env, sim in ROBOTS.items()},
            "date": dt.date.today().isoformat(),
            "command": ".venv/bin/python bench/e10.py " + " ".join(sys.argv[1:])}
+    if a.friction_scan:
+        res["friction_scan_offline"] = {"hip_coulomb_n_m": list(SCAN_COULOMB), "trials": a.scan_trials} | {
+            v: [scan_count(w, c, a.scan_trials) for c in SCAN_COULOMB] for v, w in weights.items()}
     name = "E10" if a.seed == 0 else f"E10_seed{a.seed}"
     (HERE / "results" / f"{name}.json").write_text(json.dumps(res, indent=1) + "\n")
     plot(ours, offline, HERE / "results" / f"{name}.png")
