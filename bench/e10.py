@@ -24,7 +24,7 @@ CAN path.
    count, beside the daemon's.
 
 `--friction-scan` adds the frozen controllers' offline counts on robots between the two (hip
-Coulomb friction 0.5, 1.0, ... 3.0 N m, `--scan-trials` each, cached like the offline counts):
+Coulomb friction 0.5 to 3.0 N m, `--scan-trials` each, cached like the offline counts):
 where each controller stops standing up, not only whether it does at 3.0 N m.
 
 `--collect` runs nothing and counts what the daemon's runs did so far (a run cut by a deadline
@@ -69,7 +69,7 @@ ROBOTS = {"learned_env": "sim-e10.toml", "new_env": "sim-e10-new.toml"}
 HIP_COULOMB = {"learned_env": 0.5, "new_env": 3.0}
 RUNS = HERE / "runs" / "E10"
 #: N m: the hip Coulomb frictions of --friction-scan, from the learned robot's to the new one's
-SCAN_COULOMB = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+SCAN_COULOMB = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0)
 
 
 def train(variant: str, seed: int) -> Path:
@@ -162,7 +162,7 @@ def main() -> int:
                     help="run nothing through the daemon (count its runs so far); the offline counts as usual")
     ap.add_argument("--offline-trials", type=int, help="offline trials per controller and robot (default: --trials)")
     ap.add_argument("--friction-scan", action="store_true",
-                    help="also count offline on hip Coulomb friction 0.5, 1.0, ... 3.0 N m (friction_scan_offline)")
+                    help="also count offline on hip Coulomb friction 0.5 to 3.0 N m (friction_scan_offline)")
     ap.add_argument("--scan-trials", type=int, default=20, help="offline trials per friction of --friction-scan")
     a = ap.parse_args()
     weights = {v: train(v, a.seed) for v in a.variants}
