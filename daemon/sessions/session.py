@@ -69,7 +69,7 @@ from standup.daemon.runtime.states import State
 from standup.daemon.sessions.guard import SessionGuard
 from standup.drivers.estimator import StateEstimate
 from standup.drivers.kinematics import Kinematics
-from standup.learning.hierarchy import agent_state, with_learning_params
+from standup.learning.hierarchy import HierarchicalAgent, agent_state, with_learning_params
 from standup.learning.weights import WeightsError, read_weights, save_state, write_atomic
 
 log = logging.getLogger("standup.daemon")
@@ -369,6 +369,24 @@ def prepare_session(store: LearnerStore, cfg: LearningConfig, resume: str | None
                     guard_best(directory, source), (end.get("guard") or {}).get("event") == "end on best")
 
 
+def apply_learning_config(agent: HierarchicalAgent, c: LearningConfig) -> None:
+    """Sec. 3.4's on-robot parameters from daemon.toml's [learning] onto a loaded learner:
+    alpha_c, alpha_a, eq. 3.21's sigma1, sigma2, m1, m2, the linear term's exploration capped at
+    `linear_spread`; with `learn` off an evaluation (frozen, no noise at all, the final
+    sub-goal's sigma0 included). The rest stays as learned in simulation."""
+    ac = agent.params.actor_critic
+    noise = {"sigma1": c.sigma1, "sigma2": c.sigma2} if c.learn else {"sigma0": 0.0, "sigma1": 0.0, "sigma2": 0.0}
+    with_learning_params(
+        agent,
+        actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,
+                                         linear_sigma_min=min(ac.linear_sigma_min, c.linear_spread)),
+        noise=dataclasses.replace(agent.params.noise, m1=c.m1, m2=c.m2, **noise))
+    if c.learn:                                    # the linear term explores at most linear_spread
+        for m in agent.modules.values():
+            np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
+    agent.frozen = not c.learn
+
+
 def guard_best(directory: Path, source: dict[str, Any]) -> tuple[dict, dict] | None:
     """The best weights a resumed session's guard had: its best.npz, else the weights it started
     from if that file is still what source.json says (its checksum); None if neither reads back
@@ -440,19 +458,8 @@ class LearningSession:
             raise RequestError("the loaded learner changed since the command was checked; start again")
         self.agent.abort_trial()     # one cut short by a controller switch learns nothing more (as in save)
         c = self.cfg
-        ac = self.agent.params.actor_critic
-        # frozen, an evaluation: no noise at all, the final sub-goal's sigma0 included
-        noise = {"sigma1": c.sigma1, "sigma2": c.sigma2} if c.learn else {"sigma0": 0.0, "sigma1": 0.0, "sigma2": 0.0}
         self._noise_before = None if c.learn else self.agent.params.noise      # given back at the end
-        with_learning_params(
-            self.agent,
-            actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,
-                                             linear_sigma_min=min(ac.linear_sigma_min, c.linear_spread)),
-            noise=dataclasses.replace(self.agent.params.noise, m1=c.m1, m2=c.m2, **noise))
-        if c.learn:                                # the linear term explores at most linear_spread
-            for m in self.agent.modules.values():
-                np.minimum(m.ac.linear_spread, c.linear_spread, out=m.ac.linear_spread)
-        self.agent.frozen = not c.learn
+        apply_learning_config(self.agent, c)
         if self.p.resumed_from is None:
             # m1, m2 of eq. 3.21 count this session's trials (sec. 3.4), as standup train --init does.
             self.agent.trials = self.agent.successes = 0
