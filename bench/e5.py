@@ -83,6 +83,16 @@ SOURCES = {"tuned": ("E7r", "E5.json"), "route": ("E7r", "E5_route.json"), "E2b"
 #: how a session may end: an "aborted" one was stopped by the safety layer (a limit, a stale
 #: sensor), which on a real robot ends it too
 FINISHED = ("trials done", "successes reached", "aborted")
+#: where each source's weights come from: the two-joint training runs (chapter 4's hierarchy with
+#: the teacher's via-points as its route, E7r's learner) or the one-joint reproduction
+SOURCE_RUNS = {
+    "tuned": "two-joint: the final weights of `standup train --config config/train-route.toml --out bench/runs/route "
+             "--seeds 7`, seed S's final option tuned by `bench/tune_final.py --from bench/runs/route/seed_S/final.npz "
+             "--out bench/runs/tune/seed_S`",
+    "route": "two-joint: the final weights of `standup train --config config/train-route.toml --out bench/runs/route "
+             "--seeds 7`, untuned",
+    "E2b": "one-joint: the E2b reproduction's successful seeds (config/weights-E2b/, config/WEIGHTS.md)",
+}
 
 
 def source_weights(source: str) -> dict[int, Path]:
@@ -315,7 +325,7 @@ def main() -> int:
                         "frozen_before": before, "frozen_after": after,
                         "sessions_ending_lower": sum(f < b for b, f in paired), "of_sessions": len(paired)}
     first = per_robot[robots[0]]
-    res = {"experiment": "E5", "source": a.source, "source_seeds": seeds,
+    res = {"experiment": "E5", "source": a.source, "source_runs": SOURCE_RUNS[a.source], "source_seeds": seeds,
            "source_weights": {s: str(p.relative_to(HERE.parent)) for s, p in sources.items()},
            "thesis": THESIS, "robot": first["config"], "ours": first["ours"],
            "frozen": {"frozen_real": first["frozen_before"]}
