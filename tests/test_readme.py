@@ -16,8 +16,9 @@ Options: `exits N` (its exit status, 0 unless said; a transcript's last command,
 listener there once its line has come, and none on the port's other IPv4 addresses).
 
 Not rerun: the test command's block (`<!-- test-command -->`, which .ci/run takes) is this suite
-itself, and the install block is what that command has just done: the blocks run with the
-suite's own venv as `.venv`.
+itself, and the install that begins the main job's block (`python3 -m venv .venv && .venv/bin/pip
+install -e . && ...`, INSTALL) is what that command has just done: the blocks run with the
+suite's own venv as `.venv`, from the command after the install.
 
 Where: a scratch directory holding the checkout's top-level files and folders as symlinks, and
 `.venv` as a symlink to the running venv. The commands read the checkout as written (config/,
@@ -54,6 +55,8 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 MARK = re.compile(r"<!--\s*readme-test:\s*(\w+)(.*?)-->")
 TEST_COMMAND = "<!-- test-command"
+#: a block's leading install into .venv, which the test command has done (module docstring)
+INSTALL = re.compile(r"^python3 -m venv \.venv && \.venv/bin/pip install -e \S+ && ")
 #: No wall-clock bound on a block: a slow host only makes it slower. A block that hangs is
 #: stopped by the test's own pytest timeout, and Started's exit kills its process group.
 
@@ -224,7 +227,7 @@ def run_block(b: Block, cwd: Path) -> str:
     if b.lang == "python":
         argv = [str(cwd / ".venv" / "bin" / "python"), "-c", b.text]
     else:
-        argv = ["bash", "-c", b.text]
+        argv = ["bash", "-c", INSTALL.sub("", b.text)]
     with Started(argv, cwd) as job:
         if b.mode == "background":
             until = b.option(r'until "([^"]*)"')
