@@ -9,9 +9,12 @@ stand-up rate, the share of the last `window` trials that stood, and:
   the end of any window whose rate beats the best rate so far;
 - falls back to them when the rate drops more than `margin` below the best rate: the learner's
   networks, linear terms, action values and velocity memories become the best's again (the
-  session's trial and stand-up counts and the random stream go on), the exploration noise
-  (sigma1, sigma2 of eq. 3.21) is multiplied by `shrink` (0: learning goes on without noise),
-  and the window starts afresh, so the next judgement is of the restored weights;
+  session's trial and stand-up counts and the random stream go on), the exploration is
+  multiplied by `shrink` (0: learning goes on without it): the noise on the outputs (sigma1,
+  sigma2 of eq. 3.21) and the linear term's spread (4.41, the cross-entropy method's: what takes
+  a learned stand-up apart on the robot when it explores at training's size), `shrink` to the
+  power of the fallbacks since the best was seen; the window starts afresh, so the next
+  judgement is of the restored weights;
 - at the session's end installs the best weights if the last window fell below the best rate.
 
 Each decision is returned as a dict the session puts in the trial's row (trials.jsonl), and so
@@ -54,6 +57,7 @@ class SessionGuard:
         self.outcomes: deque[bool] = deque(maxlen=window)
         self.best_rate: float | None = None
         self.best_trial = 0                     # the session trial count the best weights had
+        self.best_fallbacks = 0                 # the fallbacks before the best weights were seen
         self.best: tuple[dict, dict[str, np.ndarray]] | None = None
         self.fallbacks = 0
 
@@ -81,6 +85,7 @@ class SessionGuard:
             if g.get("event") in ("start rate", "best"):
                 self.best_rate = float(g["rate"])
                 self.best_trial = int(g.get("trial", 0))
+                self.best_fallbacks = self.fallbacks
             elif g.get("event") == "fallback":
                 self.fallbacks += 1
                 self.outcomes.clear()
@@ -109,6 +114,7 @@ class SessionGuard:
             return Decision({"event": "start rate", "rate": rate, "window": self.window})
         if rate > self.best_rate:
             self.best_rate, self.best, self.best_trial = rate, agent_state(agent), agent.trials
+            self.best_fallbacks = self.fallbacks
             return Decision({"event": "best", "rate": rate, "trial": agent.trials})
         if rate < self.best_rate - self.margin:
             return self._fall_back(agent, rate, "fallback")
@@ -130,6 +136,9 @@ class SessionGuard:
         if event == "fallback":
             self.fallbacks += 1
             scale_noise(new, self.shrink)
+            # the best's spread, as explored when it was seen, shrunk once a fallback since
+            for m in new.modules.values():
+                m.ac.linear_spread *= self.shrink ** (self.fallbacks - self.best_fallbacks)
             info |= {"fallbacks": self.fallbacks, "noise_scale": self.noise_scale}
         return Decision(info, new)
 

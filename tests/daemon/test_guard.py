@@ -56,6 +56,10 @@ def test_the_guard_credits_the_start_keeps_a_better_window_and_falls_back_to_it(
     assert all(np.array_equal(actor_weights(new)[k], better[k]) for k in better)    # the best's, exactly
     assert (new.trials, new.successes, new.rng) == (40, 12, agent.rng)               # the session's counts go on
     assert new.params.noise.sigma1 == pytest.approx(0.5 * sigma1) and d.info["noise_scale"] == 0.5
+    spread = agent_state(agent)[1]
+    for key, arr in agent_state(new)[1].items():         # the linear term explores half as wide
+        if key.endswith("_linear_spread"):
+            assert np.allclose(arr, 0.5 * spread[key]) and arr.any()
     assert g.rate is None                                             # a fresh window judges the restored weights
     assert g.finish(new) is None                                      # no full window since
 
@@ -97,8 +101,8 @@ def test_a_resumed_guard_goes_on_from_its_rows_as_the_one_before_it():
     assert "fallback" in events and "start rate" in events        # the sequence tests both
     resumed = SessionGuard(window=5, margin=0.3, shrink=0.5)
     resumed.resume(agent, rows, g.best)
-    assert (resumed.best_rate, resumed.best_trial, resumed.fallbacks, list(resumed.outcomes)) == \
-        (g.best_rate, g.best_trial, g.fallbacks, list(g.outcomes))
+    assert (resumed.best_rate, resumed.best_trial, resumed.fallbacks, resumed.best_fallbacks, list(resumed.outcomes)) == \
+        (g.best_rate, g.best_trial, g.fallbacks, g.best_fallbacks, list(g.outcomes))
     assert resumed.noise_scale == g.noise_scale < 1.0
     # the same next decisions from here on
     for stood in (False, False, False, True, False, False):
