@@ -15,6 +15,10 @@ Each tick, in this order:
 2. soft joint limits: past `soft_limit`, torque driving the joint further out is removed (while
    `stop_push` is set, by the calibration homing against the stops: capped at that instead);
 3. saturation at `torque_limit` (u_max, sec. 3.2.3).
+The joint limits are the mechanics': once the robot is calibrated (`set_zero_offsets`, the
+encoders' zero offsets daemon/sessions/calibration.py measured) they are judged on the
+encoders' readings less those offsets, the joints' true angles, as the estimator sees them; a
+robot whose encoders read a few degrees off is not tripped at its own stops.
 While tripped, or in a state that does not drive the motors, the output is zero torque with the
 enable bit off.
 """
@@ -59,10 +63,20 @@ class Safety:
         self._missing_all = dict(self.missing)      # late ticks included
         self.estop_latched = False
         self.stop_push = 0.0              # N m let through past the soft limit (daemon/sessions/calibration.py)
+        self.hip_zero = self.knee_zero = 0.0      # rad: the encoders' zero offsets (set_zero_offsets)
         self.soft_limit_hits = 0
         self.saturations = 0
         self.host_late_ticks = 0          # ticks a missing frame was not counted: the host was late
         self._late_recent = 0             # of those, since the counters last cleared
+
+    def set_zero_offsets(self, hip: float, knee: float) -> None:
+        """The encoders' zero offsets (rad, reading - true angle) the limits subtract."""
+        self.hip_zero, self.knee_zero = hip, knee
+
+    def joints(self, r: Readings) -> tuple[float, float]:
+        """(hip, knee) as the mechanics see them: the readings less the zero offsets, rad (NaN:
+        no reading yet)."""
+        return r.hip.angle - self.hip_zero, r.knee.angle - self.knee_zero
 
     def reset(self) -> None:
         """Clear the e-stop latch and the stale counters (the caller has checked it may)."""
@@ -80,7 +94,7 @@ class Safety:
                             ("inclinometer", r.pitch.valid)):
             if not valid:
                 return f"{name} has no valid frame this tick"
-        for name, angle in (("hip", r.hip.angle), ("knee", r.knee.angle)):
+        for name, angle in zip(("hip", "knee"), self.joints(r)):
             if abs(angle) > self.hard:
                 return f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit"
         if r.conflict is not None:
@@ -123,8 +137,9 @@ class Safety:
         if r.conflict is not None:
             return f"bus conflict: {r.conflict}"
         hard = self.hard
-        if abs(r.hip.angle) > hard or abs(r.knee.angle) > hard:   # NaN compares False: no reading yet
-            for name, angle in (("hip", r.hip.angle), ("knee", r.knee.angle)):
+        hip, knee = self.joints(r)
+        if abs(hip) > hard or abs(knee) > hard:   # NaN compares False: no reading yet
+            for name, angle in (("hip", hip), ("knee", knee)):
                 if abs(angle) > hard:
                     return (f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit "
                             f"{self.config.hard_limit_deg:.1f} deg")
@@ -145,7 +160,7 @@ class Safety:
             return SafeCommand(0.0, 0.0, False, trip)
         lim = self.config.torque_limit
         out = []
-        for tau, angle in ((tau_hip, r.hip.angle), (tau_knee, r.knee.angle)):
+        for tau, angle in zip((tau_hip, tau_knee), self.joints(r)):
             if (angle > self.soft and tau > 0.0) or (angle < -self.soft and tau < 0.0):
                 push = self.stop_push
                 tau = (push if tau > 0.0 else -push) if abs(tau) > push else tau

@@ -532,6 +532,7 @@ class Calibrator:
     def _apply(self, cal: Calibration) -> None:
         """Control thread (or before the loop runs)."""
         self.spine.estimator.calibrate(cal.hip_offset_deg * D, cal.knee_offset_deg * D, cal.pitch_bias_deg * D)
+        self.spine.safety.set_zero_offsets(cal.hip_offset_deg * D, cal.knee_offset_deg * D)
         self.current = cal
         self._publish()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -120,6 +121,25 @@ def test_hard_joint_limit_trips(hil):
     sim.robot.set_state([0.0, 0.5, D(90), D(-157), 0.0])
     n, _ = run_ticks(spine, 5, until=lambda s: s.state is State.FAULT)
     assert n <= 2 and "hip angle" in spine.sm.fault_reason and "hard limit" in spine.sm.fault_reason
+
+
+@pytest.mark.parametrize("hip_zero_deg, trips", [(-3.0, False), (0.0, True), (3.0, True)])
+def test_the_hard_limit_is_judged_on_the_calibrated_angle(hil, hip_zero_deg, trips):
+    """A calibrated robot's limits are its mechanics': the reading less the encoder's zero offset
+    (daemon/sessions/calibration.py sets it). The hip reads -157 deg, 2 past the 155-deg hard
+    limit: an encoder zeroed 3 deg low (reading = true - 3) puts the joint at -154 deg, inside."""
+    spine, sim = hil()
+    ready(spine)
+    request(spine, spine.arm)
+    request(spine, lambda: spine.safety.set_zero_offsets(D(hip_zero_deg), 0.0))
+    sim.robot.set_state([0.0, 0.5, D(90), D(-157), 0.0])
+    n, _ = run_ticks(spine, 5, until=lambda s: s.state is State.FAULT)
+    if trips:
+        assert spine.sm.state is State.FAULT and "hip angle" in spine.sm.fault_reason
+        said = float(re.search(r"hip angle (-?[\d.]+) deg beyond the hard limit", spine.sm.fault_reason).group(1))
+        assert abs(said - (-157 - hip_zero_deg)) < 0.5      # the angle judged, the joint moving meanwhile
+    else:
+        assert spine.sm.state is State.ARMED, spine.sm.fault_reason
 
 
 def test_estop_zeroes_the_next_tick_and_latches(hil):
