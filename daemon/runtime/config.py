@@ -101,9 +101,9 @@ class LearningConfig:
     m1: int = bounded(0, 100_000, default=0)                    # eq. 3.21, trials (sec. 3.4)
     m2: int = bounded(1, 100_000, default=150)
     linear_spread: float = bounded(0.0, 10.0, default=0.0)      # the linear term's exploration on the robot, at most (gain units)
-    guard_window: int = bounded(0, 10_000, default=20)          # sessions/guard.py: rolling stand-up rate over N trials; 0: off
-    guard_margin: float = bounded(0.0, 1.0, default=0.2)        # fall back to the best weights this far below their rate
-    guard_shrink: float = bounded(0.0, 1.0, default=0.5)        # the noise's factor at each fallback
+    guard_window: int = bounded(0, 10_000, default=5)          # sessions/guard.py: rolling stand-up rate over N trials; 0: off
+    guard_margin: float = bounded(0.0, 1.0, default=0.1)        # fall back to the best weights this far below their rate
+    guard_shrink: float = bounded(0.0, 1.0, default=0.5)        # the exploration's factor at each fallback
     lying_theta_m_deg: float = bounded(10.0, 89.0, default=70.0)   # lying (front) beyond this theta_m
     rest_rate_deg_s: float = bounded(0.1, 90.0, default=6.0)       # at rest: every rate below this ...
     rest_time: float = bounded(0.0, 60.0, default=1.0)             # ... for this long, s
