@@ -24,7 +24,8 @@ Each session runs `--trials` trials without an early end; its final weights (wit
 end on the best) are then judged frozen, `--frozen` trials on their own starts. Per guard
 setting and case: stand-ups during the session (each fall is wear on a real robot), frozen
 stand-ups after, fallbacks. Settings: no guard; window 5, 10, 20 x margin 0.1, 0.2 with shrink
-0.5; window 10 with shrink 0 (no exploration after a fallback). Summary
+0.5; window 10 with shrink 0 (no exploration after a fallback); any best fallen back to
+(daemon.toml's guard_min_stand_ups was chosen after, on E5's runs from scratch). Summary
 bench/results/guard_defaults.json.
 """
 
@@ -69,7 +70,9 @@ def session(weights: Path, cfg: LearningConfig, setting: tuple[int, float, float
     agent.rng = np.random.default_rng([seed, 0x6A4D])
     env = SimLearningEnv(seed=seed, randomization=Randomization(start_jitter_deg=3.0))
     window, margin, shrink = setting
-    guard = SessionGuard(window, margin, shrink) if window else None
+    # min_stand_ups 1: any best is fallen back to, the rule these settings were chosen under;
+    # daemon.toml's guard_min_stand_ups = 2 was chosen after, on E5's runs from scratch
+    guard = SessionGuard(window, margin, shrink, min_stand_ups=1) if window else None
     if guard is not None:
         guard.start(agent)
     stood = []

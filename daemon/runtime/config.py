@@ -104,6 +104,7 @@ class LearningConfig:
     guard_window: int = bounded(0, 10_000, default=5)          # sessions/guard.py: rolling stand-up rate over N trials; 0: off
     guard_margin: float = bounded(0.0, 1.0, default=0.1)        # fall back to the best weights this far below their rate
     guard_shrink: float = bounded(0.0, 1.0, default=0.5)        # the exploration's factor at each fallback
+    guard_min_stand_ups: int = bounded(0, 10_000, default=2)    # the best window's stand-ups before it is fallen back to
     lying_theta_m_deg: float = bounded(10.0, 89.0, default=70.0)   # lying (front) beyond this theta_m
     rest_rate_deg_s: float = bounded(0.1, 90.0, default=6.0)       # at rest: every rate below this ...
     rest_time: float = bounded(0.0, 60.0, default=1.0)             # ... for this long, s
@@ -114,6 +115,9 @@ class LearningConfig:
     def validate(self) -> None:
         if self.m1 >= self.m2:
             raise ValueError(f"expected m1 < m2 (eq. 3.21), got m1={self.m1}, m2={self.m2}")
+        if self.guard_window and self.guard_min_stand_ups > self.guard_window:
+            raise ValueError(f"expected guard_min_stand_ups <= guard_window, got "
+                             f"{self.guard_min_stand_ups} > {self.guard_window}")
 
 
 @dataclass(frozen=True)

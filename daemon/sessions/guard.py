@@ -7,7 +7,10 @@ stand-up rate, the share of the last `window` trials that stood, and:
 - keeps the best weights seen: at first the weights the session started from, credited with the
   first full window's rate (those trials were run by them, learning); afterwards the weights at
   the end of any window whose rate beats the best rate so far;
-- falls back to them when the rate drops more than `margin` below the best rate: the learner's
+- falls back to them when the rate drops more than `margin` below the best rate, once the best
+  window holds at least `min_stand_ups` stand-ups (fewer is luck, not a controller to keep: from
+  scratch, one lucky stand-up in a window of 5 made the best, and fallback after fallback to
+  those weights shrank the exploration to nothing, so the session learned nothing more): the learner's
   networks, linear terms, action values and velocity memories become the best's again (the
   session's trial and stand-up counts and the random stream go on), the exploration is
   multiplied by `shrink` (0: learning goes on without it): the noise on the outputs (sigma1,
@@ -47,13 +50,16 @@ class Decision:
 
 class SessionGuard:
     """Args: window: trials in the rolling stand-up rate. margin: fall back when the rate is
-    more than this below the best (0-1). shrink: the noise's factor at each fallback (0-1)."""
+    more than this below the best (0-1). shrink: the noise's factor at each fallback (0-1).
+    min_stand_ups: the stand-ups the best window must hold before the guard falls back to it
+    (0..window; 1 falls back to any best)."""
 
-    def __init__(self, window: int, margin: float, shrink: float) -> None:
-        if window < 1 or not 0.0 <= margin <= 1.0 or not 0.0 <= shrink <= 1.0:
+    def __init__(self, window: int, margin: float, shrink: float, min_stand_ups: int = 2) -> None:
+        if window < 1 or not 0.0 <= margin <= 1.0 or not 0.0 <= shrink <= 1.0 \
+                or not 0 <= min_stand_ups <= window:
             raise ValueError(f"SessionGuard: expected window >= 1, margin and shrink in [0, 1], "
-                             f"got {window}, {margin}, {shrink}")
-        self.window, self.margin, self.shrink = window, margin, shrink
+                             f"min_stand_ups in [0, window], got {window}, {margin}, {shrink}, {min_stand_ups}")
+        self.window, self.margin, self.shrink, self.min_stand_ups = window, margin, shrink, min_stand_ups
         self.outcomes: deque[bool] = deque(maxlen=window)
         self.best_rate: float | None = None
         self.best_trial = 0                     # the session trial count the best weights had
@@ -116,14 +122,19 @@ class SessionGuard:
             self.best_rate, self.best, self.best_trial = rate, agent_state(agent), agent.trials
             self.best_fallbacks = self.fallbacks
             return Decision({"event": "best", "rate": rate, "trial": agent.trials})
-        if rate < self.best_rate - self.margin:
+        if rate < self.best_rate - self.margin and self.armed:
             return self._fall_back(agent, rate, "fallback")
         return None
+
+    @property
+    def armed(self) -> bool:
+        """Is the best worth falling back to: did its window stand `min_stand_ups` times?"""
+        return self.best_rate is not None and round(self.best_rate * self.window) >= self.min_stand_ups
 
     def finish(self, agent: HierarchicalAgent) -> Decision | None:
         """The session ends (between trials): the best weights, if the last window fell below."""
         rate = self.rate
-        if self.best_rate is None or rate is None or rate >= self.best_rate:
+        if self.best_rate is None or rate is None or rate >= self.best_rate or not self.armed:
             return None
         return self._fall_back(agent, rate, "end on best")
 

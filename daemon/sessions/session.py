@@ -467,7 +467,7 @@ class LearningSession:
             store.install(self.learned, self.p.resumed_from, self.p.header or {})
         if c.learn and c.guard_window:
             # A resumed session's guard goes on as it was (its rows, best.npz or the source).
-            self.guard = SessionGuard(c.guard_window, c.guard_margin, c.guard_shrink)
+            self.guard = SessionGuard(c.guard_window, c.guard_margin, c.guard_shrink, c.guard_min_stand_ups)
             if self.p.resumed_from is None:
                 self.guard.start(self.agent)
             else:

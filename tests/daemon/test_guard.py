@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from standup.config import default_path
+from standup.config.loader import ConfigError
 from standup.daemon.controllers.learned import LearnerStore
-from standup.daemon.runtime.config import LearningConfig
+from standup.daemon.runtime.config import LearningConfig, load_daemon_config
 from standup.daemon.runtime.states import State
 from standup.daemon.sessions.guard import SessionGuard
 from standup.daemon.sessions.session import LearningSession, prepare_session
@@ -114,7 +115,45 @@ def test_a_resumed_guard_goes_on_from_its_rows_as_the_one_before_it():
     assert ended.rate is None and len(ended.outcomes) == 0
 
 
-@pytest.mark.parametrize("bad", [dict(window=0), dict(margin=1.5), dict(shrink=-0.1)])
+def test_one_lucky_stand_up_is_not_a_best_to_fall_back_to():
+    """From scratch: the start stands 0 of 5, one lucky stand-up makes a best of 0.2, and the
+    falls after it would (with min_stand_ups 1) fall back to those weights window after window,
+    halving the exploration each time. With 2 the session learns on, its exploration whole; a
+    best of 2 stand-ups is then fallen back to."""
+    outcomes = [False] * 5 + [True] + [False] * 24 + [True, True] + [False] * 8
+    events = {}
+    for need in (1, 2):
+        agent = demo_agent()
+        sigma1 = agent.params.noise.sigma1
+        g = SessionGuard(window=5, margin=0.1, shrink=0.5, min_stand_ups=need)
+        g.start(agent)
+        seen = []
+        for trial, stood in enumerate(outcomes, 1):
+            agent.trials = trial
+            d = g.after_trial(agent, stood)
+            if d is not None:
+                seen.append((trial, d.info["event"]))
+                agent = d.agent or agent
+        events[need] = (seen, agent.params.noise.sigma1 / sigma1)
+    one, scale_one = events[1]
+    two, scale_two = events[2]
+    assert [e for _, e in one].count("fallback") == 5 and scale_one == pytest.approx(0.5 ** 5)
+    # with 2: no fallback to the 0.2 best; the 0.4 best (trial 32) is fallen back to when the
+    # rate falls more than the margin below it (trial 36: 1 of 5), and only then is the
+    # exploration halved
+    assert [t for t, e in two if e == "fallback"] == [36] and scale_two == pytest.approx(0.5)
+    assert (6, "best") in two and (32, "best") in two
+
+
+def test_a_guard_needing_more_stand_ups_than_its_window_is_refused_at_load(tmp_path):
+    path = tmp_path / "daemon.toml"
+    path.write_text("[learning]\nguard_window = 4\nguard_min_stand_ups = 5\n")
+    with pytest.raises(ConfigError) as e:
+        load_daemon_config(str(path))
+    assert str(path) in str(e.value) and "guard_min_stand_ups" in str(e.value)
+
+
+@pytest.mark.parametrize("bad", [dict(window=0), dict(margin=1.5), dict(shrink=-0.1), dict(min_stand_ups=5)])
 def test_a_guard_with_impossible_settings_is_refused(bad):
     with pytest.raises(ValueError, match="SessionGuard"):
         SessionGuard(**({"window": 4, "margin": 0.2, "shrink": 0.5} | bad))
