@@ -81,8 +81,9 @@ REFERENCES = {r: SIM[r] for r in ("mujoco", "nominal")}
 #: source -> (the experiment whose agent the scratch runs start untrained, results file)
 SOURCES = {"tuned": ("E7r", "E5.json"), "route": ("E7r", "E5_route.json"), "E2b": ("E2b", "E5_E2b.json")}
 #: how a session may end: an "aborted" one was stopped by the safety layer (a limit, a stale
-#: sensor), which on a real robot ends it too
-FINISHED = ("trials done", "successes reached", "aborted")
+#: sensor), which on a real robot ends it too; a "reset failed" one left the robot on its back
+#: and the rig could not turn it over and resume (the daemon in FAULT by then): it ended there
+FINISHED = ("trials done", "successes reached", "aborted", "reset failed")
 #: where each source's weights come from: the two-joint training runs (chapter 4's hierarchy with
 #: the teacher's via-points as its route, E7r's learner) or the one-joint reproduction
 SOURCE_RUNS = {
@@ -143,7 +144,7 @@ def run_one(weights: Path, out: Path, trials: int, successes: int, sim: str, fro
     code, _ = run_demo(demo_command(weights, sim, out, trials, successes, frozen=frozen, resume=resume,
                                     calibration=calibration), out, out / "demo.log")
     demo = finished(out)
-    if code != 0 or demo is None:
+    if demo is None:        # a session that ended (above) may exit non-zero: its demo.json says how
         raise SystemExit(f"E5 run {out} did not finish (exit {code}); see {out / 'demo.log'}")
     return demo
 
