@@ -218,10 +218,13 @@ def test_stop_signal_leaves_zero_torque_on_the_bus_and_exits_0(tmp_path, childre
     driving = sum(c.enable and (c.hip, c.knee) != (0.0, 0.0) for c in lst.commands)
     os.kill(daemon.pid, sig)
     assert wait_exit(daemon) == 0, children.stderr(daemon)
-    time.sleep(0.3)                         # the last frames reach the listener
+    # the last frames reach the listener, however far behind a busy host has left its thread
+    # (a hang bound only: a daemon that never sent them fails here)
+    def stopped(lst: Listener) -> bool:
+        return len(lst.commands) >= 3 and all(c.hip == 0.0 and c.knee == 0.0 and c.enable is False
+                                              for c in lst.commands[-3:])
+    lst.wait_for(stopped, 120.0, "zero torque, disabled, as the daemon's last three commands")
     assert driving > 100 and lst.bad == 0
-    last = lst.commands[-3:]
-    assert all(c.hip == 0.0 and c.knee == 0.0 and c.enable is False for c in last), last
     assert "SHUTDOWN at tick" in children.stderr(daemon) and sig.name in children.stderr(daemon)
     sim.send_signal(signal.SIGTERM)
     assert wait_exit(sim) == 0
