@@ -78,6 +78,14 @@ class Safety:
         no reading yet)."""
         return r.hip.angle - self.hip_zero, r.knee.angle - self.knee_zero
 
+    def beyond_hard_limit(self, r: Readings) -> str | None:
+        """"<joint> angle <deg> deg beyond the hard limit" for the first joint past it (judged on
+        joints()), or None; NaN (no reading yet) compares False."""
+        for name, angle in zip(("hip", "knee"), self.joints(r)):
+            if abs(angle) > self.hard:
+                return f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit"
+        return None
+
     def reset(self) -> None:
         """Clear the e-stop latch and the stale counters (the caller has checked it may)."""
         self.estop_latched = False
@@ -94,9 +102,8 @@ class Safety:
                             ("inclinometer", r.pitch.valid)):
             if not valid:
                 return f"{name} has no valid frame this tick"
-        for name, angle in zip(("hip", "knee"), self.joints(r)):
-            if abs(angle) > self.hard:
-                return f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit"
+        if beyond := self.beyond_hard_limit(r):
+            return beyond
         if r.conflict is not None:
             return f"bus conflict this tick: {r.conflict}"
         if r.driver.valid and r.driver.faults:
@@ -136,13 +143,8 @@ class Safety:
                     return f"{name} stale: no valid frame for {m[name]} ticks (limit {n}){why}{late}"
         if r.conflict is not None:
             return f"bus conflict: {r.conflict}"
-        hard = self.hard
-        hip, knee = self.joints(r)
-        if abs(hip) > hard or abs(knee) > hard:   # NaN compares False: no reading yet
-            for name, angle in (("hip", hip), ("knee", knee)):
-                if abs(angle) > hard:
-                    return (f"{name} angle {math.degrees(angle):.1f} deg beyond the hard limit "
-                            f"{self.config.hard_limit_deg:.1f} deg")
+        if beyond := self.beyond_hard_limit(r):
+            return f"{beyond} {self.config.hard_limit_deg:.1f} deg"
         d = r.driver
         if d.valid and d.faults:
             return f"motor driver fault: {d.faults!r}"
