@@ -105,6 +105,7 @@ class LearningConfig:
     guard_margin: float = bounded(0.0, 1.0, default=0.1)        # fall back to the best weights this far below their rate
     guard_shrink: float = bounded(0.0, 1.0, default=0.5)        # the exploration's factor at each fallback
     guard_min_stand_ups: int = bounded(0, 10_000, default=2)    # the best window's stand-ups before it is fallen back to
+    guard_drop_after: int = bounded(0, 10_000, default=3)       # restored windows in a row below that: the best is dropped
     lying_theta_m_deg: float = bounded(10.0, 89.0, default=70.0)   # lying (front) beyond this theta_m
     rest_rate_deg_s: float = bounded(0.1, 90.0, default=6.0)       # at rest: every rate below this ...
     rest_time: float = bounded(0.0, 60.0, default=1.0)             # ... for this long, s

@@ -23,7 +23,7 @@ Files, one directory per session, `<sessions_dir>/<UTC time>/`:
                        `checkpoint_every` trials and at the end; the newest `keep_checkpoints`
     best.npz           the best weights the session's guard has seen (daemon/sessions/guard.py), when
                        they are not the ones it started from; rows carry the guard's decisions
-                       ("guard": start rate, best, fallback; summary.json's end: end on best)
+                       ("guard": start rate, best, fallback, drop best; summary.json's end: end on best)
     summary.json       at the end of each run: counts, stand-ups, how it ended, recordings
 The .rrd: the daemon writes one recording per run (daemon/telemetry/publish.py); a session does not
 write a second one (that would double the telemetry's work on the robot's computer) but
@@ -467,7 +467,8 @@ class LearningSession:
             store.install(self.learned, self.p.resumed_from, self.p.header or {})
         if c.learn and c.guard_window:
             # A resumed session's guard goes on as it was (its rows, best.npz or the source).
-            self.guard = SessionGuard(c.guard_window, c.guard_margin, c.guard_shrink, c.guard_min_stand_ups)
+            self.guard = SessionGuard(c.guard_window, c.guard_margin, c.guard_shrink, c.guard_min_stand_ups,
+                                      c.guard_drop_after)
             if self.p.resumed_from is None:
                 self.guard.start(self.agent)
             else:
@@ -555,7 +556,7 @@ class LearningSession:
         if self.guard is not None:
             g = self.guard
             out["guard"] = {"rate": g.rate, "best_rate": g.best_rate, "best_trial": g.best_trial,
-                            "fallbacks": g.fallbacks, "noise_scale": g.noise_scale}
+                            "fallbacks": g.fallbacks, "noise_scale": g.noise_scale, "luckless": g.luckless}
         return out
 
     # ------------------------------------------------------------------ internals (control thread)
@@ -570,7 +571,7 @@ class LearningSession:
         if decision.agent is not None:
             self.agent = self.learned.agent = decision.agent
             log.warning("learning session %s: %s", self.directory.name, info)
-        elif info["event"] == "best":
+        if info["event"] in ("best", "drop best"):        # a drop's best is the weights it learns on from
             self._write_best()
         return info
 

@@ -81,11 +81,12 @@ def test_the_guard_ends_a_session_on_its_best_weights_when_the_last_window_fell_
     assert d.agent.params.noise == agent.params.noise               # the end shrinks nothing
 
 
-def test_a_resumed_guard_goes_on_from_its_rows_as_the_one_before_it():
+@pytest.mark.parametrize("drop_after", [0, 3])
+def test_a_resumed_guard_goes_on_from_its_rows_as_the_one_before_it(drop_after):
     rng = np.random.default_rng(3)
     agent = demo_agent()
     agent.trials = 0
-    g = SessionGuard(window=5, margin=0.3, shrink=0.5)
+    g = SessionGuard(window=5, margin=0.3, shrink=0.5, drop_after=drop_after)
     g.start(agent)
     rows = []
     first = next(iter(agent.modules.values()))
@@ -100,11 +101,14 @@ def test_a_resumed_guard_goes_on_from_its_rows_as_the_one_before_it():
         first.ac.linear += 0.01                      # learning moves the weights every trial
     events = [r["guard"]["event"] for r in rows if "guard" in r]
     assert "fallback" in events and "start rate" in events        # the sequence tests both
-    resumed = SessionGuard(window=5, margin=0.3, shrink=0.5)
+    assert ("drop best" in events) == bool(drop_after)            # the bad stretch: the best did not stand again
+    resumed = SessionGuard(window=5, margin=0.3, shrink=0.5, drop_after=drop_after)
     resumed.resume(agent, rows, g.best)
-    assert (resumed.best_rate, resumed.best_trial, resumed.fallbacks, resumed.best_fallbacks, list(resumed.outcomes)) == \
-        (g.best_rate, g.best_trial, g.fallbacks, g.best_fallbacks, list(g.outcomes))
-    assert resumed.noise_scale == g.noise_scale < 1.0
+    state = ("best_rate", "best_trial", "fallbacks", "best_fallbacks", "shrinks", "luckless", "restored")
+    assert [getattr(resumed, k) for k in state] == [getattr(g, k) for k in state]
+    assert list(resumed.outcomes) == list(g.outcomes)
+    assert resumed.noise_scale == g.noise_scale
+    assert (g.noise_scale < 1.0) == (not drop_after)              # a drop gives the exploration back
     # the same next decisions from here on
     for stood in (False, False, False, True, False, False):
         a, b = g.after_trial(agent, stood), resumed.after_trial(agent, stood)
@@ -125,7 +129,7 @@ def test_one_lucky_stand_up_is_not_a_best_to_fall_back_to():
     for need in (1, 2):
         agent = demo_agent()
         sigma1 = agent.params.noise.sigma1
-        g = SessionGuard(window=5, margin=0.1, shrink=0.5, min_stand_ups=need)
+        g = SessionGuard(window=5, margin=0.1, shrink=0.5, min_stand_ups=need, drop_after=0)
         g.start(agent)
         seen = []
         for trial, stood in enumerate(outcomes, 1):
@@ -145,6 +149,59 @@ def test_one_lucky_stand_up_is_not_a_best_to_fall_back_to():
     assert (6, "best") in two and (32, "best") in two
 
 
+def run_guard(outcomes, **kw):
+    """The guard after each of `outcomes` on the bundled weights: its (trial, event) list, the
+    noise's factor against the start's, the guard and the agent it left."""
+    agent = demo_agent()
+    sigma1 = agent.params.noise.sigma1
+    g = SessionGuard(**({"window": 5, "margin": 0.1, "shrink": 0.5} | kw))
+    g.start(agent)
+    seen, rows = [], []
+    for trial, stood in enumerate(outcomes, 1):
+        agent.trials = trial
+        d = g.after_trial(agent, stood)
+        rows.append({"trial": trial, "outcome": "stood" if stood else "fell"} | ({"guard": d.info} if d else {}))
+        if d is not None:
+            seen.append((trial, d.info["event"]))
+            agent = d.agent or agent
+    return seen, agent.params.noise.sigma1 / sigma1, g, agent, rows
+
+
+def test_a_best_that_does_not_stand_again_is_dropped_and_the_exploration_given_back():
+    """From scratch: two lucky stand-ups make a best of 0.4; restored, its weights stand 0 of 5
+    three windows in a row: it is dropped, the noise back at the session's own, the next window a
+    fresh start rate. drop_after 0 keeps the old rule: a fallback a window, the noise halved each."""
+    outcomes = [False] * 5 + [True, True] + [False] * 40
+    seen, scale, g, agent, rows = run_guard(outcomes, min_stand_ups=2)
+    assert [e for _, e in seen] == ["start rate", "best", "best", "fallback", "fallback", "fallback", "drop best",
+                                    "start rate"]
+    drop = rows[seen[6][0] - 1]["guard"]
+    assert drop["best_rate"] == 0.4 and drop["luckless"] == 3 and scale == 1.0 and g.noise_scale == 1.0
+    assert g.best_rate == 0.0 and g.fallbacks == 3
+    # the spread the best explored with, not the shrunk one
+    best_spread = {k: v for k, v in g.best[1].items() if k.endswith("_linear_spread")}
+    assert best_spread and all(np.array_equal(agent_state(agent)[1][k], v) for k, v in best_spread.items())
+    # a resumed guard replays the drop
+    resumed = SessionGuard(window=5, margin=0.1, shrink=0.5)
+    resumed.resume(agent, rows, g.best)
+    assert (resumed.best_rate, resumed.fallbacks, resumed.shrinks, resumed.luckless, list(resumed.outcomes)) == \
+        (g.best_rate, g.fallbacks, g.shrinks, g.luckless, list(g.outcomes))
+    never, scale_never, *_ = run_guard(outcomes, min_stand_ups=2, drop_after=0)
+    assert "drop best" not in [e for _, e in never]
+    n = [e for _, e in never].count("fallback")
+    assert n == 8 and scale_never == pytest.approx(0.5 ** n)
+
+
+def test_a_best_that_stands_again_when_restored_is_kept():
+    """A transferred session's pattern: a best of 5 in 5, and after each fallback the restored
+    weights stand 4 of 5: more than the margin below, so a fallback each time, never a drop."""
+    outcomes = [True] * 5 + ([True, False, True, True, True] * 8)
+    seen, scale, g, *_ = run_guard(outcomes)
+    events = [e for _, e in seen]
+    assert events.count("fallback") >= 4 and "drop best" not in events and g.luckless == 0
+    assert scale == pytest.approx(g.noise_scale) and scale < 0.1
+
+
 def test_a_guard_needing_more_stand_ups_than_its_window_is_refused_at_load(tmp_path):
     path = tmp_path / "daemon.toml"
     path.write_text("[learning]\nguard_window = 4\nguard_min_stand_ups = 5\n")
@@ -153,7 +210,8 @@ def test_a_guard_needing_more_stand_ups_than_its_window_is_refused_at_load(tmp_p
     assert str(path) in str(e.value) and "guard_min_stand_ups" in str(e.value)
 
 
-@pytest.mark.parametrize("bad", [dict(window=0), dict(margin=1.5), dict(shrink=-0.1), dict(min_stand_ups=5)])
+@pytest.mark.parametrize("bad", [dict(window=0), dict(margin=1.5), dict(shrink=-0.1), dict(min_stand_ups=5),
+                                 dict(drop_after=-1)])
 def test_a_guard_with_impossible_settings_is_refused(bad):
     with pytest.raises(ValueError, match="SessionGuard"):
         SessionGuard(**({"window": 4, "margin": 0.2, "shrink": 0.5} | bad))
