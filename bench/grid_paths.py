@@ -84,6 +84,10 @@ ROUTES: dict[str, tuple[tuple[float, float, float], ...]] = {
     "E": ((90, -50, 25), (60, -100, 25), (30, -50, 0), (0, 0, 0)),
     "F": ((60, -50, 25), (30, -100, 25), (0, -100, 0), (0, -50, 0), (0, 0, 0)),
     "G": ((90, -50, 25), (60, -100, 25), (30, -100, 0), (0, -50, 0), (0, 0, 0)),
+    # near the robot's resting postures (propped on head and toe, then crouched on the foot):
+    # bench/static_postures.py
+    "H": ((90, -50, 25), (60, -100, 25), (30, -100, 0), (0, -150, 0), (0, -100, 0), (0, -50, 0), (0, 0, 0)),
+    "I": ((60, -50, 0), (60, -100, 25), (30, -100, 0), (0, -150, 0), (0, -100, 0), (0, -50, 0), (0, 0, 0)),
 }
 
 
@@ -435,6 +439,7 @@ def robustness(theta: np.ndarray, route, p: SearchParams, draws: int = 20,
 
 
 def main(argv: list[str] | None = None) -> int:
+    global TRIAL_S
     from standup.sim_bus.learning_env import SimLearningEnv
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -459,9 +464,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tag", default="", help="a suffix of the searches' names (another start)")
     ap.add_argument("--robustness", action="store_true",
                     help="also measure each search's room (`robustness`): jittered starts, perturbed knots")
+    ap.add_argument("--trial-s", type=float, default=TRIAL_S, help="s, a rollout's length")
     ap.add_argument("--runs", default=str(HERE / "runs" / "grid_paths"))
     ap.add_argument("--out", default=str(HERE / "results" / "grid_paths.json"))
     a = ap.parse_args(argv)
+    TRIAL_S = a.trial_s
     p = SearchParams(generations=a.generations, population=a.population, elite=max(2, a.population // 4),
                      noise_seeds=a.noise_seeds, sigma_goal=a.sigma_goal, free=a.free, controller=a.controller,
                      linear_inputs=a.linear_inputs, goal_rate=a.goal_rate)

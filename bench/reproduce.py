@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E7|E7r \
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7r \
         [--seeds 10] [--workers 2] [--ray [ADDRESS]]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
@@ -16,10 +16,12 @@ E6  sec. 4.8: chapter 4's learner (config/train-ch4.toml: SMDP Q-learning upper 
     4.40; option learning with the linear term of 4.41; the final option learning the hold) on
     the three-link robot with the thesis's 10-deg sub-goal test, 10 runs of up to 1000 trials.
     Thesis: "successfully stand-up with 747 trials" (no number of runs given).
-E6b  E6 with the linear term of 4.41 learned by every option on every angle and rate
-    (config/train-ch4-all.toml; E6: the final option's, on the pitch): bench/grid_paths.py found
-    controllers passing a grid route within 10 deg, each option bending its part of the throw.
-    Compared with E6's thesis figure.
+E6b  E6 with the lower level of config/train-ch4-all.toml: every option learns 4.41's term on
+    every angle and rate, initialised as a stiffer, better damped PD toward its sub-goal, ranked
+    by its own reward (4.42, 4.43) and explored as often as it fails. Compared with E6's figure.
+E6g  E6b's lower level on a fixed route of seven grid postures, one step apart in the upper
+    level's action set (config/train-ch4-grid-route.toml), each achieved by the 10-deg test:
+    whether the lower level passes the grid's postures and stands when given the sequence.
 E7  sec. 4.9: E6 with imitation: the upper level's initial action values from the via-points of
     the PD servo's own stand-up (config/teacher-pd.csv, made by bench/imitation.py; 10-deg fit).
     Thesis: 242 trials, about 4x faster than E6.
@@ -101,6 +103,8 @@ THESIS = {
            "simulated_minutes": None},
     "E6b": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 747, "subgoals": None,
             "simulated_minutes": None},
+    "E6g": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 747, "subgoals": None,
+            "simulated_minutes": None},
     "E7": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
            "simulated_minutes": None},
     "E7r": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
@@ -127,8 +131,9 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     if exp == "E7r":   # the config trains the bundled weights on; the experiment ends at the 10th
         return dataclasses.replace(traincmd.load_train_config(default_path("train-route.toml"))[0],
                                    stop_after_successes=10)
-    if exp in ("E6", "E6b", "E7"):
-        cfg = traincmd.load_train_config(default_path("train-ch4-all.toml" if exp == "E6b" else "train-ch4.toml"))[0]
+    if exp in ("E6", "E6b", "E6g", "E7"):
+        name = {"E6b": "train-ch4-all.toml", "E6g": "train-ch4-grid-route.toml"}.get(exp, "train-ch4.toml")
+        cfg = traincmd.load_train_config(default_path(name))[0]
         if exp == "E7":
             cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher="teacher-pd.csv"))
         return cfg

@@ -64,6 +64,31 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   throws the robot off its route: with the via-points as sub-goals (below) and "all", 83-87 %
   of trials missed the first via-point in 300, the gains of that module running away from the
   falls it caused; the balance after the rise is what the servo lacks (bench/RESULTS.md, E7r).
+- `linear_score`: what the linear term's cross-entropy method ranks an option by. "upper": its
+  return as the upper level sees it (4.35 with 4.40, bootstrapped from Q at the next posture),
+  options cut by the time limit unscored. "lower": its return under the lower level's own
+  reward, the option's (4.42 every step toward the sub-goal, discounted with the critic's tau;
+  at its end 4.43: the rate match when achieved, the fall reward when it fell), an option cut by
+  the time limit scored too, its last reward rate continued for ever (tau r). Why "lower": an
+  option that does not achieve its sub-goal ends at the trial's time limit, so under "upper" a
+  module whose servo misses its posture (the thesis's gains leave 15-23 deg) is never scored
+  and never learns to reach it; 4.42 says how near it came. A direct search over the same
+  module class, one option after another and ranked by nearness, passes the seven postures of
+  a route near the robot's resting postures (propped on head and toe, then crouched on the
+  foot) within 10 deg and stands (bench/RESULTS.md, E6).
+- `linear_pd_deg` = (k, b) > 0: 4.41's linear term is initialised as the PD servo toward the
+  module's sub-goal with these gains (N m/deg, N m s/deg; "we initialize the linear function
+  approximator as the PD servo controller", sec. 4.8), as what it adds to eq. 3.18's servo inside
+  h. The thesis gives no gains for it; 3.18's (0.26, 0.017) leave the servo underdamped and
+  15-23 deg off the grid's postures under the motion's loads. Ours by measurement: (1.05, 0.052),
+  the servo bench/static_postures.py brings the robot slowly to rest with, within 10 deg of six
+  of the grid's postures; with it, the modules of a seven-posture grid route pass their postures
+  at 9.6-9.9 deg from the start and stand after a few generations (bench/RESULTS.md, E6g).
+- `linear_explore = "failing"`: an option explores its linear term with the chance its module's
+  unexplored term failed in its last 10 unexplored options (between 0.1 and 0.75), instead of
+  every option. Why: the cross-entropy method's mean reaches a sub-goal long before its
+  explored draws do (measured: mean 10 of 10, draws 12-62 %), and with every option exploring,
+  a route's later modules seldom get started from where they would be.
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
   until the 10-deg ball around upright: its module goes on learning through the hold, with
   4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
@@ -93,11 +118,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
+from standup.learning import rewards
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import DisturbedServoCommand, Observation, ServoCommand
 from standup.learning.ingnet import INGnetParams
@@ -146,6 +173,9 @@ class HRLParams:
     hold_learning: bool = False                              # the final option learns the hold
     route_deg: tuple[tuple[float, ...], ...] = ()            # fixed sub-goal postures (see above)
     linear_modules: str = "final"                            # "final" | "all": who learns 4.41's term
+    linear_pd_deg: tuple[float, float] = (0.0, 0.0)          # (N m/deg, N m s/deg): 4.41's PD init (see above)
+    linear_explore: str = "every"                            # "every" | "failing": which options explore 4.41's term
+    linear_score: str = "upper"                              # "upper" | "lower": what scores an option (see above)
     lower: str = "plain"                                     # "plain" | "robust" (sec. 5.5, see above)
     robust: RobustLowerParams = RobustLowerParams()          # the disturber's, with lower = "robust"
 
@@ -158,6 +188,15 @@ class HRLParams:
             raise ValueError(f"HRLParams reach: expected 'ball' or 'cell', got {self.reach!r}")
         if self.linear_modules not in ("final", "all"):
             raise ValueError(f"HRLParams linear_modules: expected 'final' or 'all', got {self.linear_modules!r}")
+        if len(self.linear_pd_deg) != 2 or min(self.linear_pd_deg) < 0.0:
+            raise ValueError(f"HRLParams linear_pd_deg: expected (k >= 0 N m/deg, b >= 0 N m s/deg), got {self.linear_pd_deg!r}")
+        if any(self.linear_pd_deg) and (self.actor_critic.linear_inputs != "all" or self.one_joint):
+            raise ValueError("HRLParams linear_pd_deg: the PD init needs actor_critic.linear_inputs = 'all' "
+                             "and the two-joint robot")
+        if self.linear_explore not in ("every", "failing"):
+            raise ValueError(f"HRLParams linear_explore: expected 'every' or 'failing', got {self.linear_explore!r}")
+        if self.linear_score not in ("upper", "lower", "nearest"):
+            raise ValueError(f"HRLParams linear_score: expected 'upper', 'lower' or 'nearest', got {self.linear_score!r}")
         if self.lower not in ("plain", "robust"):
             raise ValueError(f"HRLParams lower: expected 'plain' or 'robust', got {self.lower!r}")
         if self.upper not in ("qlambda", "smdp"):
@@ -208,6 +247,13 @@ class Module:
         self.goal_floats = tuple(goal.tolist())
         self.ac = ac
         self.desired_rates: np.ndarray | None = None
+        self.mean_tries: deque[bool] = deque(maxlen=10)   # did the unexplored term achieve the sub-goal
+
+    def explore_chance(self) -> float:
+        """`linear_explore` "failing": explore as often as the unexplored term fails, between
+        0.1 and 0.75 (a quarter of the options at least judge the mean)."""
+        rate = sum(self.mean_tries) / len(self.mean_tries) if len(self.mean_tries) >= 3 else 0.0
+        return min(0.75, max(0.1, 1.0 - rate))
 
 
 class HierarchicalAgent:
@@ -239,6 +285,7 @@ class HierarchicalAgent:
         self.frozen = False
         self._active = False
         self._linear = p.actor_critic.alpha_l > 0.0     # chapter 4's linear term learns (4.41)
+        self._lower_scored = self._linear and p.linear_score in ("lower", "nearest")
         #: Robust lower level: the disturbance is applied (the offline environment can; the
         #: daemon cannot, and leaves it False). A run-time mode like `frozen`.
         self.disturb = False
@@ -268,9 +315,25 @@ class HierarchicalAgent:
                   if p.lower == "robust" else
                   ActorCritic(p.actor_critic, self.net_params, self.net_params, self.n_joints))
             m = Module(self.goals.point(cell), ac)
+            if any(p.linear_pd_deg):
+                self._pd_init(m)
             if not self.frozen:           # frozen: an untrained module for this trial only
                 self.modules[cell] = m
         return m
+
+    def _pd_init(self, m: Module) -> None:
+        """4.41's linear term initialised as the PD servo toward the module's sub-goal with the
+        gains `linear_pd_deg` (k, b): what they add to eq. 3.18's servo, which stays inside h,
+        so that the two together are that PD at the start (see `linear_pd_deg` above)."""
+        p, ac = self.params, m.ac
+        k_pd, b_pd = (v / D for v in p.linear_pd_deg)                    # N m/rad, N m s/rad
+        k0, b0 = rewards.SERVO_K, rewards.SERVO_B                           # eq. 3.18
+        dk, db = (k_pd - k0) / p.actor_critic.u_max, (b_pd - b0) / p.actor_critic.u_max   # type: ignore[operator]
+        n = len(self.x_index) // 2                                        # the angles' count
+        for j, joint in enumerate((1, 2)):                                # hip, knee
+            ac.linear[j, joint] = -dk
+            ac.linear[j, n + joint] = -db / p.actor_critic.rate_scale
+            ac.linear[j, -1] = dk * m.goal[joint]
 
     def _reached_at(self, obs: Observation, dist: float) -> bool:
         """Is the current sub-goal achieved (sec. 3.2.3, or its grid cell: see `reach`)?"""
@@ -315,6 +378,8 @@ class HierarchicalAgent:
         self.t_last = obs.t
         self.t_option = obs.t
         self.option_return = 0.0
+        self.lower_return = self.lower_rate = 0.0
+        self.nearest = math.inf
         self.y_start = obs.head_height
         self._active = True
         self._choose(obs)          # the lying start always has unused neighbours
@@ -344,9 +409,12 @@ class HierarchicalAgent:
 
     def _take_subgoal(self, obs: Observation) -> bool:
         self.t_option, self.option_return = obs.t, 0.0
+        self.lower_return, self.lower_rate, self.nearest = 0.0, 0.0, math.inf
         self.path.append(self.goal_cell)
         self.current = self.module(self.goal_cell)
         self.current.ac.reset(self.lower_state(obs), self.rng)
+        self._explore_option = (self.params.linear_explore == "every" or self.frozen
+                                or self.rng.random() < self.current.explore_chance())
         return True
 
     def _act(self, obs: Observation) -> ServoCommand:
@@ -360,7 +428,7 @@ class HierarchicalAgent:
         sigma_s = self.params.noise.sigma_s(self.trials, final)
         # The linear term's exploration is for learning it: a frozen agent drives with L itself
         # (its action noise follows the schedule, as chapter 3's).
-        explore_linear = not self.frozen and (final or self.params.linear_modules == "all")
+        explore_linear = not self.frozen and (final or self.params.linear_modules == "all") and self._explore_option
         disturbing = self.disturb and not self.frozen and self.params.lower == "robust"
         actor_turn = not disturbing or self.params.robust.turns == "together" or self.trials % 2 == 1
         if not actor_turn:                 # the disturber's turn (learning.robust_lower)
@@ -408,6 +476,11 @@ class HierarchicalAgent:
         # |theta - U| from floats (posture's values); the array only when a test needs it
         dist = math.dist((obs.theta_m, ox.item(1)) if p.one_joint else (obs.theta_m, ox.item(1), ox.item(2)),
                          self.current.goal_floats)
+        if self._lower_scored:
+            # the option's return under 4.42, discounted as the critic's (tau)
+            self.lower_rate = self._r_goal(dist)
+            self.nearest = min(self.nearest, dist)
+            self.lower_return += self._lower_discount(obs.t - step) * self.lower_rate * step
         if not holding and self._reached_at(obs, dist):
             posture = self.posture(obs)
             rates = self.rates(obs)
@@ -418,6 +491,8 @@ class HierarchicalAgent:
             if not self.frozen and not (final and p.hold_learning):
                 self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
             self.achieved.append((self.current, rates.copy()))
+            if not self._explore_option and not final:
+                self.current.mean_tries.append(True)
             if final:
                 self.t_final = obs.t
                 if p.hold_learning and not self.frozen:
@@ -425,14 +500,16 @@ class HierarchicalAgent:
                 return self._act(obs)
             if self.route is not None:
                 if self._linear and not self.frozen:
-                    self.current.ac.end_option(self.option_return)
+                    self.current.ac.end_option(self._lower_score(obs.t, self._reached_reward(rates, memory))
+                                               if self._lower_scored else self.option_return)
                 if not self._choose(obs):
                     return self._end(obs, "no sub-goal left", upper_done=True)
                 return self._act(obs)
             next_cell = self.grid.cell(posture)
             if self._linear and not self.frozen:
-                self.current.ac.end_option(self.option_return + self._option_discount(obs.t)
-                                           * self.q.value(next_cell))
+                self.current.ac.end_option(self._lower_score(obs.t, self._reached_reward(rates, memory))
+                                           if self._lower_scored else
+                                           self.option_return + self._option_discount(obs.t) * self.q.value(next_cell))
             if p.upper == "smdp":
                 reward, discount = self.option_return, self._option_discount(obs.t)
             else:
@@ -450,6 +527,27 @@ class HierarchicalAgent:
     def _r_goal(self, dist: float) -> float:
         """The lower level's reward rate toward its sub-goal, eq. 3.19 (= 4.42), 1/s."""
         return goal_reward(dist, self.params.s_theta_deg * D)
+
+    def _lower_discount(self, t: float) -> float:
+        """e^{-(t - t_option)/tau} of the lower level's return (tau of 3.12)."""
+        return math.exp(-(t - self.t_option) / self.params.actor_critic.tau)
+
+    def _reached_reward(self, rates: np.ndarray, memory: np.ndarray | None) -> float:
+        """4.43 for an achieved sub-goal as the linear term's score takes it: the rates' match
+        to the desired-velocity memory, or before the first stand-up sets one, to standing
+        still (the critic's terminal reward is 0 then, end of sec. 3.2.3). Why: with 0 an option
+        that hovers 12 deg off its sub-goal outscores one that achieves it after 0.5 s."""
+        s = self.params.s_thetadot_deg_s * D
+        return rate_match(rates, memory, s) if memory is not None else stillness(rates, s)
+
+    def _lower_score(self, t: float, terminal: float | None) -> float:
+        """The option's return under the lower level's reward (`linear_score` "lower"): what it
+        earned by 4.42 so far, and at t its terminal reward (4.43), or, cut, its last reward rate
+        for ever."""
+        if self.params.linear_score == "nearest":
+            return -self.nearest / self.reach + (0.0 if terminal is None else terminal + (1.0 if terminal >= 0.0 else 0.0))
+        tail = terminal if terminal is not None else self.params.actor_critic.tau * self.lower_rate
+        return self.lower_return + self._lower_discount(t) * tail
 
     def _option_discount(self, t: float) -> float:
         """e^{-(t_T - t)/tau_u} of eq. 4.35 for the option running since `t_option`."""
@@ -472,6 +570,8 @@ class HierarchicalAgent:
     def _end(self, obs: Observation, outcome: str, upper_done: bool = False) -> None:
         p = self.params
         stood = outcome == Outcome.STOOD.value
+        if not self._explore_option and not upper_done and not self.frozen:
+            self.current.mean_tries.append(stood)    # an option that did not achieve, or the final's stand-up
         fell = outcome in (Outcome.FELL.value, Outcome.JUMPED.value)
         module_learning = self.t_final is None or p.hold_learning
         if module_learning and self._last is not None and not self.frozen:
@@ -487,8 +587,14 @@ class HierarchicalAgent:
         option_value = self.option_return + self._option_discount(obs.t) * p.upper_tau * (
             p.height_reward if stood else p.height_reward * self.y_start / p.total_length if fell else 0.0)
         if self._linear and not self.frozen:
-            # the linear term learns from options that ended in a state, not from cut ones
-            self.current.ac.end_option(option_value if stood or fell else None)
+            if self._lower_scored:
+                # 4.43 at a stand-up (the stillness the final option learns through the hold)
+                terminal = (p.fall_reward if fell else stillness(self.rates(obs), p.s_thetadot_deg_s * D) if stood
+                            else None)
+                self.current.ac.end_option(self._lower_score(obs.t, terminal))
+            else:
+                # the linear term learns from options that ended in a state, not from cut ones
+                self.current.ac.end_option(option_value if stood or fell else None)
         if p.upper == "smdp":
             discount = self._option_discount(obs.t)
             reward = option_value
@@ -586,6 +692,8 @@ def agent_state(agent: HierarchicalAgent) -> tuple[dict, dict[str, np.ndarray]]:
             arrays[f"m{cell}_linear_spread"] = m.ac.linear_spread.copy()
         arrays[f"m{cell}_desired_rates"] = (np.full(len(agent.x_index) // 2, np.nan)
                                             if m.desired_rates is None else m.desired_rates.copy())
+        if agent.params.linear_explore != "every":        # other files unchanged
+            arrays[f"m{cell}_mean_tries"] = np.array(m.mean_tries, dtype=np.float64)
     return meta, arrays
 
 
@@ -627,4 +735,9 @@ def restore_agent(params: HRLParams, meta: dict, arrays: dict[str, np.ndarray]) 
                 m.ac.linear_spread[:] = spread
         rates = arrays[f"m{cell}_desired_rates"]
         m.desired_rates = None if np.isnan(rates).any() else rates.copy()
+        tries = arrays.get(f"m{cell}_mean_tries")
+        if tries is not None:
+            if tries.ndim != 1 or not np.isin(tries, (0.0, 1.0)).all():
+                raise ValueError(f"module {cell}: mean_tries must be a list of 0 and 1, got {tries!r}")
+            m.mean_tries.extend(bool(v) for v in tries[-m.mean_tries.maxlen:])   # type: ignore[misc]
     return agent

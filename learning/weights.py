@@ -66,6 +66,10 @@ def params_to_dict(params: HRLParams) -> dict[str, Any]:
         # the plain lower level's files as before the robust one (sec. 5.5) existed: same
         # header, same params fingerprint, so they resume and load as they did
         del d["lower"], d["robust"]
+    # likewise the linear term's options of chapter 4 at the values files had before them
+    for key, default in (("linear_score", "upper"), ("linear_explore", "every"), ("linear_pd_deg", [0.0, 0.0])):
+        if d[key] == default:
+            del d[key]
     return d
 
 
@@ -76,8 +80,9 @@ def params_from_dict(d: dict[str, Any]) -> HRLParams:
     d["noise"] = NoiseSchedule(**d["noise"])
     if "robust" in d:
         d["robust"] = RobustLowerParams(**d["robust"])
-    for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg"):
-        d[k] = tuple(d[k])
+    for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg", "linear_pd_deg"):
+        if k in d:
+            d[k] = tuple(d[k])
     d["route_deg"] = tuple(tuple(r) for r in d.get("route_deg", ()))
     return HRLParams(**d)
 

@@ -297,3 +297,87 @@ def test_a_frozen_agent_drives_with_the_linear_term_unexplored():
     x = agent.lower_state(obs(0.02, 12.0, -136.0, 4.0, head=0.1))
     # the bare L, plus the schedule's own action noise sigma_0 n of at most a few hundredths
     assert cmd.hip_feedback == pytest.approx(float(final.ac.output(x)[0]), abs=0.05)
+
+
+LINEAR_ALL = ActorCriticParams(u_max=U_MAX, alpha_l=1.0, linear_inputs="all")
+
+
+def test_the_pd_init_makes_the_servo_and_the_term_that_pd():
+    """linear_pd_deg: at the start each module's servo (3.18) plus its linear term is the PD of
+    the given gains toward the module's sub-goal, for any state."""
+    from standup.learning.rewards import SERVO_B, SERVO_K, servo_joint_torque
+
+    p = dataclasses.replace(ROUTE, actor_critic=LINEAR_ALL, linear_pd_deg=(1.05, 0.052))
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    m = agent.module(0)
+    rng = np.random.default_rng(4)
+    k, b = 1.05 / D, 0.052 / D                                          # N m/rad, N m s/rad
+    for x in rng.normal(0.0, [1.0, 1.5, 0.5, 3.0, 5.0, 5.0], (50, 6)):
+        f = m.ac.output(x)
+        for j, joint in enumerate((1, 2)):
+            goal = m.goal[joint]
+            got = servo_joint_torque(goal, x[joint], x[3 + joint], float(f[j]), SERVO_K, SERVO_B, U_MAX)
+            want = U_MAX * (2 / math.pi) * math.atan(math.pi / 2 * (k * (goal - x[joint]) - b * x[3 + joint]) / U_MAX)
+            assert got == pytest.approx(want, rel=1e-9, abs=1e-9)
+    with pytest.raises(ValueError, match="linear_inputs"):
+        dataclasses.replace(ROUTE, actor_critic=dataclasses.replace(LINEAR_ALL, linear_inputs="pitch"),
+                            linear_pd_deg=(1.05, 0.052))                  # the pitch features have no joints
+    with pytest.raises(ValueError, match="linear_pd_deg"):
+        dataclasses.replace(ROUTE, actor_critic=LINEAR_ALL, linear_pd_deg=(-1.0, 0.0))
+
+
+def test_the_lower_score_ranks_an_option_by_its_own_reward_even_when_cut():
+    """linear_score "lower": an option cut by the time limit is scored by 4.42's discounted
+    return with its last rate continued (under "upper" it is not scored at all); an achieved one
+    by that return and 4.43 (standing still before the first stand-up)."""
+    p = dataclasses.replace(ROUTE, actor_critic=LINEAR_ALL, linear_modules="all", linear_score="lower")
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    first = agent.current
+    s, tau = 30.0 * D, 0.5
+    goal = np.array((10.0, -140.0, 5.0))
+    expected, r = 0.0, 0.0
+    for i, pose in enumerate(((60.0, -80.0, 20.0), (40.0, -100.0, 10.0))):
+        agent.step(obs(0.01 * (i + 1), *pose))
+        r = math.exp(-(np.linalg.norm(np.array(pose) - goal) * D) ** 2 / s ** 2) - 1.0
+        expected += math.exp(-0.01 * i / tau) * r * 0.01
+    agent.step(obs(100.0, 40.0, -100.0, 10.0))                         # the time limit
+    assert agent.record.outcome == "time limit"
+    tail = math.exp(-100.0 / tau) * tau * r                          # the last rate for ever, from the cut
+    assert [g for _, g in first.ac._population] == [pytest.approx(expected + tail)]
+    # achieved at 0.02 s with the rates (0.5, -1, 0.2) rad/s: 4.43 toward standing still
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    agent.step(obs(0.01, 60.0, -80.0, 20.0))
+    agent.step(obs(0.02, 12.0, -136.0, 4.0, rates=(0.5, -1.0, 0.2)))
+    r1 = math.exp(-(np.linalg.norm(np.array((60.0, -80.0, 20.0)) - goal) * D) ** 2 / s ** 2) - 1.0
+    r2 = math.exp(-(np.linalg.norm(np.array((12.0, -136.0, 4.0)) - goal) * D) ** 2 / s ** 2) - 1.0
+    still = math.exp(-(0.25 + 1.0 + 0.04) / (60.0 * D) ** 2)
+    want = r1 * 0.01 + math.exp(-0.01 / tau) * r2 * 0.01 + math.exp(-0.02 / tau) * still
+    assert first.ac._population[-1][1] == pytest.approx(want)
+
+
+def test_failing_exploration_explores_the_options_whose_term_fails():
+    """linear_explore "failing": a module explores as often as its unexplored term failed
+    (between 0.1 and 0.75), and what it has seen goes through a weights round trip."""
+    p = dataclasses.replace(ROUTE, actor_critic=LINEAR_ALL, linear_modules="all", linear_explore="failing")
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    m = agent.module(0)
+    assert m.explore_chance() == 0.75                                  # unjudged
+    m.mean_tries.extend([True] * 10)
+    assert m.explore_chance() == pytest.approx(0.1)
+    m.mean_tries.extend([False] * 4)
+    assert m.explore_chance() == pytest.approx(0.4)
+    explored = 0
+    for _ in range(400):
+        agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+        explored += agent._explore_option
+        tries = list(agent.current.mean_tries)
+        agent.step(obs(0.01, 60.0, -80.0, 20.0))
+        agent.step(obs(100.0, 60.0, -80.0, 20.0))                      # cut: the option failed
+        if not agent._explore_option:
+            assert list(agent.current.mean_tries) == (tries + [False])[-10:]
+    assert 0.6 * 400 < explored < 0.9 * 400                           # failing: 0.75 of the options
+    back = restore_agent(p, *agent_state(agent))
+    assert list(back.module(0).mean_tries) == list(agent.module(0).mean_tries)
+    with pytest.raises(ValueError, match="linear_explore"):
+        dataclasses.replace(ROUTE, linear_explore="sometimes")
