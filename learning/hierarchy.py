@@ -15,7 +15,14 @@ Per learning step (10 ms) the caller gives an `Observation` and applies the retu
 - reaching the final goal (upright, U = 0) gives R_sub = 1; its module then holds the robot
   with its actor and no exploration, and R_main = 1 comes if the task rules say it stood;
 - a fall gives the module -1.5 (3.20) and the upper level 0; the time limit 2(T + 1) s
-  (sec. 3.3.1) ends the trial with no lower-level update (sec. 3.2.3) and 0 for the upper level.
+  (sec. 3.3.1) ends the trial with no lower-level update (sec. 3.2.3) and 0 for the upper level;
+- a stand-up is the task rules' (upright on the foot alone, held) while the final goal's module
+  drives: "reaching the final goal is a necessary ... condition of successful stand-up" (sec.
+  3.2.2). Held upright while a sub-goal short of it drives, the trial ends "short of the goal",
+  learned from as the time limit. Why: the rules read theta_m and the contacts alone, and our
+  robot can hold itself crouched on its foot, head off the floor, CoM over the foot (bench/
+  static_postures.py); chapter 4's learner found that crouch (8 of one run's first 10
+  "stand-ups" were it) and was paid for it as for standing.
 
 On a stand-up, each module's desired-velocity memory takes the rates at which it achieved its
 sub-goal in that trial: set at the first success, then theta_hat_dot <- eta theta_dot +
@@ -138,6 +145,8 @@ if TYPE_CHECKING:
     from standup.learning.plain import PlainParams
 
 D = math.pi / 180.0
+#: A trial's outcome when the task rules judged it stood short of the final goal (module doc).
+SHORT = "short of the goal"
 
 
 @dataclass(frozen=True)
@@ -569,6 +578,10 @@ class HierarchicalAgent:
 
     def _end(self, obs: Observation, outcome: str, upper_done: bool = False) -> None:
         p = self.params
+        if outcome == Outcome.STOOD.value and self.goal_cell != self.final_cell:
+            # upright on the foot, held, while the sub-goal was short of the final goal (a
+            # crouch, or bent at the hip): no stand-up, judged as the time limit (module doc)
+            outcome = SHORT
         stood = outcome == Outcome.STOOD.value
         if not self._explore_option and not upper_done and not self.frozen:
             self.current.mean_tries.append(stood)    # an option that did not achieve, or the final's stand-up
@@ -598,7 +611,7 @@ class HierarchicalAgent:
         if p.upper == "smdp":
             discount = self._option_discount(obs.t)
             reward = option_value
-            if outcome == "time limit" and self.route is None:
+            if outcome in ("time limit", SHORT) and self.route is None:
                 next_cell = self.grid.cell(self.posture(obs))
         elif self.t_final is not None:
             # The final goal was reached: R_sub = 1, and R_main = 1 if it stood (3.8-3.10).

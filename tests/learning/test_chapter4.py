@@ -11,7 +11,7 @@ import pytest
 
 from standup.learning.actor_critic import ActorCritic, ActorCriticParams
 from standup.learning.episode import Observation
-from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, restore_agent
+from standup.learning.hierarchy import SHORT, HierarchicalAgent, HRLParams, agent_state, restore_agent
 from standup.learning.ingnet import INGnetParams
 from standup.learning.qlambda import QLambda, QLambdaParams
 from standup.learning.task import Outcome
@@ -61,15 +61,32 @@ def test_smdp_stand_up_is_worth_standing_on_and_a_fall_lying_on():
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
     s, u = agent.cell, agent.action
+    agent.goal_cell = agent.final_cell          # as if the final goal's option drove: a stand-up
     agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.0, outcome=Outcome.STOOD))
     # no height reward earned (head 0); the terminal value 3.0 tau_u discounted by e^{-0.5/0.5}
     assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * 0.5)
+    assert agent.record.outcome == "stood" and agent.successes == 1
     agent = HierarchicalAgent(p, np.random.default_rng(0))
     agent.start_trial(obs(0.0, 98.0, 6.0, 9.0, head=-0.05))
     s, u = agent.cell, agent.action
     agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.0, outcome=Outcome.FELL))
     # a fall: lying on, 3.0 (y_0 / h) tau_u with the head 5 cm below the foot at the start
     assert agent.q.q[s, u] == pytest.approx(0.1 * math.exp(-1.0) * 3.0 * (-0.05 / 0.70) * 0.5)
+
+
+def test_held_upright_short_of_the_final_goal_is_no_stand_up():
+    """The task rules' "stood" while a sub-goal short of the final goal drives (a crouch on the
+    foot): the trial ends "short of the goal", no stand-up, learned from as the time limit (the
+    SMDP upper level bootstraps from the posture it ended in, here Q = 0)."""
+    p = robot(HRLParams(upper="smdp", upper_tau=0.5, qlambda=QLambdaParams(lam=0.0)))
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    agent.start_trial(obs(0.0, 98.0, 6.0, 9.0))
+    s, u = agent.cell, agent.action
+    assert agent.goal_cell != agent.final_cell
+    agent.step(obs(0.5, 98.0, 6.0, 9.0, head=0.05, outcome=Outcome.STOOD))
+    assert agent.record.outcome == SHORT and agent.successes == 0
+    # the option's height reward alone: 3.0 y/h over the step, nothing for standing on
+    assert agent.q.q[s, u] == pytest.approx(0.1 * 3.0 * 0.05 / 0.70 * 0.5)
 
 
 def _ac(alpha_l, **kw):
