@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7r \
+    python bench/reproduce.py E1|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7h|E7r \
         [--seeds 10] [--workers 2] [--ray [ADDRESS]]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
@@ -22,6 +22,9 @@ E6b  E6 with the lower level of config/train-ch4-all.toml: every option learns 4
 E6g  E6b's lower level on a fixed route of seven grid postures, one step apart in the upper
     level's action set (config/train-ch4-grid-route.toml), each achieved by the 10-deg test:
     whether the lower level passes the grid's postures and stands when given the sequence.
+E7h  sec. 4.9 as E7, on E6b's learner, the teacher a learned stand-up through the grid's
+    postures (config/teacher-route-h.csv: E6g seed 0's weights, frozen, `bench/imitation.py
+    --from-weights`): the upper level's initial action values along its via-points' cells.
 E7  sec. 4.9: E6 with imitation: the upper level's initial action values from the via-points of
     the PD servo's own stand-up (config/teacher-pd.csv, made by bench/imitation.py; 10-deg fit).
     Thesis: 242 trials, about 4x faster than E6.
@@ -105,6 +108,8 @@ THESIS = {
             "simulated_minutes": None},
     "E6g": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 747, "subgoals": None,
             "simulated_minutes": None},
+    "E7h": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
+            "simulated_minutes": None},
     "E7": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
            "simulated_minutes": None},
     "E7r": {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 242, "subgoals": None,
@@ -131,11 +136,13 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     if exp == "E7r":   # the config trains the bundled weights on; the experiment ends at the 10th
         return dataclasses.replace(traincmd.load_train_config(default_path("train-route.toml"))[0],
                                    stop_after_successes=10)
-    if exp in ("E6", "E6b", "E6g", "E7"):
-        name = {"E6b": "train-ch4-all.toml", "E6g": "train-ch4-grid-route.toml"}.get(exp, "train-ch4.toml")
+    if exp in ("E6", "E6b", "E6g", "E7", "E7h"):
+        name = {"E6b": "train-ch4-all.toml", "E6g": "train-ch4-grid-route.toml",
+                "E7h": "train-ch4-all.toml"}.get(exp, "train-ch4.toml")
         cfg = traincmd.load_train_config(default_path(name))[0]
-        if exp == "E7":
-            cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher="teacher-pd.csv"))
+        if exp in ("E7", "E7h"):
+            teacher = "teacher-pd.csv" if exp == "E7" else "teacher-route-h.csv"
+            cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher=teacher))
         return cfg
     cfg, path = traincmd.load_train_config(None)
     if exp == "E1":

@@ -6,6 +6,9 @@ term) driven through a short sequence of joint goals, each held until the joints
 teacher is the motion as the learner sees it (every learning step: estimated pitch and joint
 angles, theta_m and head height from kinematics), cut where the robot has come to rest upright:
 the first sample after which the posture stays within `rest_deg` of the last one.
+
+`agent_stand_up` records a learned controller's trial instead (a recorded successful trial:
+frozen, without exploration), cut the same way.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import math
 import numpy as np
 
 from standup.learning.episode import ServoCommand
+from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.imitation import Teacher
 from standup.sim_bus.learning_env import SimLearningEnv
 
@@ -44,9 +48,32 @@ def pd_stand_up(env: SimLearningEnv, sequence_deg=PD_SEQUENCE_DEG, switch_deg: f
                 break
         if outcome is not None:
             break
+    return _teacher(rows, outcome == "stood", rest_deg)
+
+
+def agent_stand_up(env: SimLearningEnv, agent: HierarchicalAgent, rest_deg: float = 3.0) -> Teacher:
+    """One frozen trial of `agent` from `env`'s lying start; `Teacher.stood` says whether it
+    stood up (the agent's own judgement: through its final goal)."""
+    frozen, agent.frozen = agent.frozen, True
+    try:
+        o = env.reset()
+        rows = [(o.t, *o.x[:3], o.theta_m, o.head_height)]
+        cmd = agent.start_trial(o)
+        while cmd is not None:
+            o = env.advance(cmd)
+            if o.outcome is None:          # the judge may end a learning step early: not kept
+                rows.append((o.t, *o.x[:3], o.theta_m, o.head_height))
+            cmd = agent.step(o)
+    finally:
+        agent.frozen = frozen
+    return _teacher(rows, agent.record.outcome == "stood", rest_deg)
+
+
+def _teacher(rows: list[tuple[float, ...]], stood: bool, rest_deg: float) -> Teacher:
+    """The samples (t, theta0, theta1, theta2, theta_m, head) as a Teacher, a stand-up cut where
+    the posture has come to rest."""
     r = np.array(rows)
     posture = np.column_stack((r[:, 4], r[:, 2], r[:, 3]))
-    stood = outcome == "stood"
     if stood:
         far = np.flatnonzero(np.linalg.norm(posture - posture[-1], axis=1) > rest_deg * D)
         end = int(far[-1]) + 2 if far.size else len(r)

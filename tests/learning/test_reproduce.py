@@ -35,17 +35,17 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.hip_range_deg == (-150.0, 0.0)
         return
     assert isinstance(agent, HierarchicalAgent)
-    if exp in ("E6", "E6b", "E6g", "E7"):
+    if exp in ("E6", "E6b", "E6g", "E7", "E7h"):
         p = agent.params
         assert (p.upper, p.hold_learning, p.qlambda.lam, p.fall_reward, p.reach_deg) == ("smdp", True, 0.0, -1.0, 10.0)
         assert p.actor_critic.alpha_l > 0.0 and not cfg.one_joint
         # E6b, E6g: every option learns 4.41's term on every angle and rate from a PD, ranked by
         # its own reward, explored where it fails; E6, E7 the final's on the pitch
-        b6 = exp in ("E6b", "E6g")
+        b6 = exp in ("E6b", "E6g", "E7h")
         assert (p.linear_modules, p.actor_critic.linear_inputs) == (("all", "all") if b6 else ("final", "pitch"))
         assert (p.linear_score, p.linear_explore, any(p.linear_pd_deg)) == \
             (("lower", "failing", True) if b6 else ("upper", "every", False))
-        assert agent.q.q.any() == (exp == "E7")          # E7: seeded by the teacher's via-points
+        assert agent.q.q.any() == (exp in ("E7", "E7h"))   # seeded by the teacher's via-points
         # E6g: a fixed route of grid postures, each a one-step move of the upper level's action set
         assert (len(p.route_deg) == 7) == (exp == "E6g")
         if exp == "E6g":

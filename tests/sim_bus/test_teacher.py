@@ -61,3 +61,30 @@ def test_a_route_config_takes_its_sub_goals_from_the_teachers_via_points(tmp_pat
     (tmp_path / "train.toml").write_text(text)
     with pytest.raises(ConfigError, match=r"train.toml: imitation.teacher: .*nope.csv"):
         traincmd.load_train_config(tmp_path / "train.toml")
+
+
+def test_a_learned_controllers_stand_up_is_a_teacher_and_the_agent_is_left_as_it_was():
+    """agent_stand_up: the bundled controller's frozen trial, recorded as the learner sees it."""
+    from standup.learning.weights import load_weights, read_weights
+    from standup.sim_bus.teacher import agent_stand_up
+
+    path = default_path("demo-weights.npz")
+    agent = load_weights(path, read_weights(path)[0]["robot_fingerprint"])[0]
+    trials, env = agent.trials, SimLearningEnv(seed=0)
+    taught = [agent_stand_up(env, agent) for _ in range(5)]          # frozen, it stands 4 in 5 here
+    teacher = next(t for t in taught if t.stood)
+    assert not agent.frozen and agent.trials == trials + 5
+    assert math.degrees(teacher.theta_m[0]) > 90.0 and abs(math.degrees(teacher.theta_m[-1])) < 10.0
+    assert teacher.head_height[-1] > 0.5 and teacher.dt == pytest.approx(0.01)
+
+
+def test_the_grid_route_teacher_passes_the_grids_postures():
+    """config/teacher-route-h.csv (E7h's): its 10-deg via-points' cells walk the grid from lying
+    through theta_m = 30 and the crouch on the foot to upright."""
+    teacher = imitation.load_teacher(default_path("teacher-route-h.csv"))
+    cfg = traincmd.load_train_config(default_path("train-ch4-all.toml"))[0]
+    grid = traincmd.new_agent(cfg, 0, default_path("train.toml").parent).grid
+    cells = [tuple(round(math.degrees(v)) for v in grid.point(grid.cell(teacher.posture(i))))
+             for i in imitation.via_points(teacher, 10.0)]
+    assert teacher.stood and cells[-1] == (0, 0, 0)
+    assert (30, -100, 0) in cells and (0, -150, 0) in cells
