@@ -17,12 +17,14 @@ Per learning step (10 ms) the caller gives an `Observation` and applies the retu
 - a fall gives the module -1.5 (3.20) and the upper level 0; the time limit 2(T + 1) s
   (sec. 3.3.1) ends the trial with no lower-level update (sec. 3.2.3) and 0 for the upper level;
 - a stand-up is the task rules' (upright on the foot alone, held) while the final goal's module
-  drives: "reaching the final goal is a necessary ... condition of successful stand-up" (sec.
-  3.2.2). Held upright while a sub-goal short of it drives, the trial ends "short of the goal",
+  drives. Held upright while a sub-goal short of it drives, the trial ends "short of the goal",
   learned from as the time limit. Why: the rules read theta_m and the contacts alone, and our
   robot can hold itself crouched on its foot, head off the floor, CoM over the foot (bench/
-  static_postures.py); chapter 4's learner found that crouch (8 of one run's first 10
-  "stand-ups" were it) and was paid for it as for standing.
+  static_postures.py), which chapter 4's learner found and was paid for as for standing. The
+  thesis's rule is stronger ("reaching the final goal is a necessary ... condition of successful
+  stand-up", sec. 3.2.2: the 10-deg ball around upright); ours asks only that the final option
+  drive, because a learned stand-up that ends upright with the hip 10-15 deg bent does stand
+  (the bundled weights' stand-ups mostly do: E5's trial records).
 
 On a stand-up, each module's desired-velocity memory takes the rates at which it achieved its
 sub-goal in that trial: set at the first success, then theta_hat_dot <- eta theta_dot +
@@ -78,24 +80,21 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   at its end 4.43: the rate match when achieved, the fall reward when it fell), an option cut by
   the time limit scored too, its last reward rate continued for ever (tau r). Why "lower": an
   option that does not achieve its sub-goal ends at the trial's time limit, so under "upper" a
-  module whose servo misses its posture (the thesis's gains leave 15-23 deg) is never scored
-  and never learns to reach it; 4.42 says how near it came. A direct search over the same
-  module class, one option after another and ranked by nearness, passes the seven postures of
-  a route near the robot's resting postures (propped on head and toe, then crouched on the
-  foot) within 10 deg and stands (bench/RESULTS.md, E6).
+  module whose servo misses its posture (eq. 3.18's gains miss the grid's first by 23 deg) is
+  never scored and never learns to reach it; 4.42 says how near it came.
 - `linear_pd_deg` = (k, b) > 0: 4.41's linear term is initialised as the PD servo toward the
   module's sub-goal with these gains (N m/deg, N m s/deg; "we initialize the linear function
   approximator as the PD servo controller", sec. 4.8), as what it adds to eq. 3.18's servo inside
   h. The thesis gives no gains for it; 3.18's (0.26, 0.017) leave the servo underdamped and
-  15-23 deg off the grid's postures under the motion's loads. Ours by measurement: (1.05, 0.052),
-  the servo bench/static_postures.py brings the robot slowly to rest with, within 10 deg of six
-  of the grid's postures; with it, the modules of a seven-posture grid route pass their postures
-  at 9.6-9.9 deg from the start and stand after a few generations (bench/RESULTS.md, E6g).
+  23 deg off the grid's first posture. Ours by measurement: (1.05, 0.052), the servo
+  bench/static_postures.py brings the robot slowly to rest with, within 10 deg of five of the
+  grid's postures (a sixth at 10.0); with it, the modules of a seven-posture grid route learn to
+  pass every posture and stand (bench/RESULTS.md, E6g: 9 of 10 runs, 162 trials).
 - `linear_explore = "failing"`: an option explores its linear term with the chance its module's
   unexplored term failed in its last 10 unexplored options (between 0.1 and 0.75), instead of
   every option. Why: the cross-entropy method's mean reaches a sub-goal long before its
-  explored draws do (measured: mean 10 of 10, draws 12-62 %), and with every option exploring,
-  a route's later modules seldom get started from where they would be.
+  explored draws do, and with every option exploring, the chance that a route's later modules
+  are started at all is the product of the earlier draws' chances.
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
   until the 10-deg ball around upright: its module goes on learning through the hold, with
   4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
@@ -204,8 +203,8 @@ class HRLParams:
                              "and the two-joint robot")
         if self.linear_explore not in ("every", "failing"):
             raise ValueError(f"HRLParams linear_explore: expected 'every' or 'failing', got {self.linear_explore!r}")
-        if self.linear_score not in ("upper", "lower", "nearest"):
-            raise ValueError(f"HRLParams linear_score: expected 'upper', 'lower' or 'nearest', got {self.linear_score!r}")
+        if self.linear_score not in ("upper", "lower"):
+            raise ValueError(f"HRLParams linear_score: expected 'upper' or 'lower', got {self.linear_score!r}")
         if self.lower not in ("plain", "robust"):
             raise ValueError(f"HRLParams lower: expected 'plain' or 'robust', got {self.lower!r}")
         if self.upper not in ("qlambda", "smdp"):
@@ -294,7 +293,7 @@ class HierarchicalAgent:
         self.frozen = False
         self._active = False
         self._linear = p.actor_critic.alpha_l > 0.0     # chapter 4's linear term learns (4.41)
-        self._lower_scored = self._linear and p.linear_score in ("lower", "nearest")
+        self._lower_scored = self._linear and p.linear_score == "lower"
         #: Robust lower level: the disturbance is applied (the offline environment can; the
         #: daemon cannot, and leaves it False). A run-time mode like `frozen`.
         self.disturb = False
@@ -388,7 +387,6 @@ class HierarchicalAgent:
         self.t_option = obs.t
         self.option_return = 0.0
         self.lower_return = self.lower_rate = 0.0
-        self.nearest = math.inf
         self.y_start = obs.head_height
         self._active = True
         self._choose(obs)          # the lying start always has unused neighbours
@@ -418,7 +416,7 @@ class HierarchicalAgent:
 
     def _take_subgoal(self, obs: Observation) -> bool:
         self.t_option, self.option_return = obs.t, 0.0
-        self.lower_return, self.lower_rate, self.nearest = 0.0, 0.0, math.inf
+        self.lower_return, self.lower_rate = 0.0, 0.0
         self.path.append(self.goal_cell)
         self.current = self.module(self.goal_cell)
         self.current.ac.reset(self.lower_state(obs), self.rng)
@@ -488,7 +486,6 @@ class HierarchicalAgent:
         if self._lower_scored:
             # the option's return under 4.42, discounted as the critic's (tau)
             self.lower_rate = self._r_goal(dist)
-            self.nearest = min(self.nearest, dist)
             self.lower_return += self._lower_discount(obs.t - step) * self.lower_rate * step
         if not holding and self._reached_at(obs, dist):
             posture = self.posture(obs)
@@ -553,8 +550,6 @@ class HierarchicalAgent:
         """The option's return under the lower level's reward (`linear_score` "lower"): what it
         earned by 4.42 so far, and at t its terminal reward (4.43), or, cut, its last reward rate
         for ever."""
-        if self.params.linear_score == "nearest":
-            return -self.nearest / self.reach + (0.0 if terminal is None else terminal + (1.0 if terminal >= 0.0 else 0.0))
         tail = terminal if terminal is not None else self.params.actor_critic.tau * self.lower_rate
         return self.lower_return + self._lower_discount(t) * tail
 
@@ -668,6 +663,7 @@ def with_learning_params(agent: HierarchicalAgent, actor_critic: ActorCriticPara
     agent.params = dataclasses.replace(agent.params, **changes)
     ac_params = agent.params.actor_critic
     agent._linear = ac_params.alpha_l > 0.0
+    agent._lower_scored = agent._linear and agent.params.linear_score == "lower"
     for m in agent.modules.values():
         ac = m.ac
         if (ac.params.tau_n, ac.params.dt) != (ac_params.tau_n, ac_params.dt):

@@ -8,7 +8,8 @@ angles, theta_m and head height from kinematics), cut where the robot has come t
 the first sample after which the posture stays within `rest_deg` of the last one.
 
 `agent_stand_up` records a learned controller's trial instead (a recorded successful trial:
-frozen, without exploration), cut the same way.
+frozen, so nothing is learned; its action noise as its schedule has it at its trial count, and
+the trial counts as one of its trials), cut the same way.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def pd_stand_up(env: SimLearningEnv, sequence_deg=PD_SEQUENCE_DEG, switch_deg: f
 
 def agent_stand_up(env: SimLearningEnv, agent: HierarchicalAgent, rest_deg: float = 3.0) -> Teacher:
     """One frozen trial of `agent` from `env`'s lying start; `Teacher.stood` says whether it
-    stood up (the agent's own judgement: through its final goal)."""
+    stood up (the agent's own judgement: the task rules' stand-up with its final option driving)."""
     frozen, agent.frozen = agent.frozen, True
     try:
         o = env.reset()

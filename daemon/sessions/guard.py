@@ -20,7 +20,7 @@ stand-up rate, the share of the last `window` trials that stood, and:
   judgement is of the restored weights;
 - drops a best that does not stand again: when the restored weights' own window (the first full
   one after a fallback) stands fewer than `min_stand_ups` times for `drop_after` fallbacks in a
-  row, the best was luck too (from scratch, two lucky stand-ups in 5 made one, and 12 fallbacks
+  row, the best was luck too (from scratch, two lucky stand-ups in 5 made one, and 34 fallbacks
   to it shrank the exploration to nothing while it never stood again). The session then learns
   on from the weights it has, the exploration given back (the schedule's noise, the best's
   spread), and the next full window is a fresh start rate. A transferred session's best stands
@@ -103,13 +103,14 @@ class SessionGuard:
         self.best_trial = agent.trials
         self.noise = agent.params.noise
         self.outcomes.clear()
+        start_trial = 0                          # the trial the first best (the start's, a drop's) had
         for row in rows:
             self.outcomes.append(row.get("outcome") == "stood")
             g = row.get("guard") or {}
             event = g.get("event")
             if event in ("start rate", "best"):
                 self.best_rate = float(g["rate"])
-                self.best_trial = int(g.get("trial", 0))
+                self.best_trial = int(g.get("trial", start_trial))
                 self.best_fallbacks, self.luckless, self.restored = self.shrinks, 0, False
             elif event == "fallback":
                 self.fallbacks += 1
@@ -118,6 +119,7 @@ class SessionGuard:
                 self.restored = True
                 self.outcomes.clear()
             elif event == "drop best":
+                start_trial = self.best_trial = int(g["trial"])
                 self.best_rate, self.best_fallbacks, self.shrinks, self.luckless = None, 0, 0, 0
                 self.restored = False
                 self.outcomes.clear()
@@ -192,7 +194,7 @@ class SessionGuard:
         """The best did not stand again: forget it, learn on from `agent` with the exploration
         given back (the session's noise, the best's spread as explored when it was seen)."""
         info = {"event": "drop best", "rate": rate, "best_rate": self.best_rate, "best_trial": self.best_trial,
-                "luckless": self.luckless}
+                "luckless": self.luckless, "trial": agent.trials}
         if self.noise is not None:
             with_learning_params(agent, noise=self.noise)
         _, arrays = self.best

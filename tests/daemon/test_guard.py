@@ -184,8 +184,9 @@ def test_a_best_that_does_not_stand_again_is_dropped_and_the_exploration_given_b
     # a resumed guard replays the drop
     resumed = SessionGuard(window=5, margin=0.1, shrink=0.5)
     resumed.resume(agent, rows, g.best)
-    assert (resumed.best_rate, resumed.fallbacks, resumed.shrinks, resumed.luckless, list(resumed.outcomes)) == \
-        (g.best_rate, g.fallbacks, g.shrinks, g.luckless, list(g.outcomes))
+    state = ("best_rate", "best_trial", "fallbacks", "best_fallbacks", "shrinks", "luckless", "restored")
+    assert [getattr(resumed, k) for k in state] == [getattr(g, k) for k in state]
+    assert list(resumed.outcomes) == list(g.outcomes) and g.best_trial == drop["trial"] == seen[6][0]
     never, scale_never, *_ = run_guard(outcomes, min_stand_ups=2, drop_after=0)
     assert "drop best" not in [e for _, e in never]
     n = [e for _, e in never].count("fallback")

@@ -63,8 +63,9 @@ def test_a_route_config_takes_its_sub_goals_from_the_teachers_via_points(tmp_pat
         traincmd.load_train_config(tmp_path / "train.toml")
 
 
-def test_a_learned_controllers_stand_up_is_a_teacher_and_the_agent_is_left_as_it_was():
-    """agent_stand_up: the bundled controller's frozen trial, recorded as the learner sees it."""
+def test_a_learned_controllers_stand_up_is_a_teacher_and_the_agent_is_given_back_unfrozen():
+    """agent_stand_up: the bundled controller's frozen trial, recorded as the learner sees it;
+    each try counts as one of the agent's trials, and its frozen flag is restored."""
     from standup.learning.weights import load_weights, read_weights
     from standup.sim_bus.teacher import agent_stand_up
 
