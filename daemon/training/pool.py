@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import queue
 import signal
+from multiprocessing.connection import Connection, wait
 from typing import Any, Callable, Hashable
 
 #: Times a job whose worker died is started again before the run gives up on it.
@@ -73,52 +73,62 @@ def run_jobs(fn: Job, jobs: dict[Hashable, Any], workers: int | None, ray: str |
     return results
 
 
-def _report_into(q: Any, key: Hashable) -> Report:
-    return lambda msg: q.put(("report", key, msg))
-
-
-def _local_worker(fn: Job, key: Hashable, job: Any, q: Any) -> None:
+def _local_worker(fn: Job, key: Hashable, job: Any, conn: Connection) -> None:
     """One job in its own process: its reports, then ("done", key, result) or ("failed", key,
-    error) on `q`."""
+    error), sent on its own pipe `conn`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C and SIGTERM are the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
-        q.put(("done", key, fn(job, _report_into(q, key))))
+        conn.send(("done", key, fn(job, lambda msg: conn.send(("report", key, msg)))))
     except Exception as e:
-        q.put(("failed", key, e))
+        conn.send(("failed", key, e))
 
 
 class _Local:
-    """Forked processes on this machine, reporting on one queue."""
+    """Forked processes on this machine, each reporting on a pipe of its own. Why not one queue
+    for all: a worker killed while it writes to a shared multiprocessing queue can leave the
+    queue's lock held, and every other worker then blocks in its next report for ever (seen
+    with `standup train` beside other jobs: the seed's restart never reported). A killed
+    worker's own pipe ends at the kill, and with it whatever half a message it held."""
 
     def __init__(self) -> None:
         self.ctx = mp.get_context("fork")
-        self.q = self.ctx.Queue()
         self.procs: dict[Hashable, Any] = {}
+        self.conns: dict[Hashable, Connection] = {}
         self.finished: set[Hashable] = set()
 
     def start(self, key: Hashable, fn: Job, job: Any) -> None:
-        self.procs[key] = proc = self.ctx.Process(target=_local_worker, args=(fn, key, job, self.q),
+        reader, writer = self.ctx.Pipe(duplex=False)
+        self.procs[key] = proc = self.ctx.Process(target=_local_worker, args=(fn, key, job, writer),
                                                   name=f"job-{key}")
         proc.start()
+        writer.close()           # the worker's end only: its exit is the pipe's end of file
+        self.conns[key] = reader
 
     def poll(self, timeout: float) -> list[tuple[str, Hashable, Any]]:
-        # The dead are listed before the queue is drained: whatever a dead process put is in the
-        # pipe by then, so one that is dead with no result after the drain has none to come.
+        # The dead are listed before their pipes are read: whatever a dead process sent is in
+        # its pipe by then, so one that is dead with no result after reading to the end has none.
         dead = [key for key, p in self.procs.items() if not p.is_alive()]
+        ready = set(wait(list(self.conns.values()), timeout=0.0 if dead else timeout))
         out = []
-        try:
-            out.append(self.q.get(timeout=timeout))
-            while True:
-                out.append(self.q.get(timeout=0.05 if dead else 0.0))
-        except queue.Empty:
-            pass
+        for key, conn in list(self.conns.items()):
+            if conn not in ready and key not in dead:
+                continue
+            try:
+                while conn.poll():
+                    out.append(conn.recv())
+            except (EOFError, OSError):        # the end of a dead worker's pipe, or half a message
+                pass
+            except Exception:                   # a message its kill cut into what does not unpickle
+                if key not in dead:
+                    raise
         for kind, key, _ in out:
             if kind in ("done", "failed"):
                 self.finished.add(key)
         for key in dead:
             proc = self.procs.pop(key)
             proc.join()
+            self.conns.pop(key).close()
             if key not in self.finished:
                 out.append(("lost", key, proc.exitcode))
         return out
@@ -128,6 +138,8 @@ class _Local:
             proc.terminate()
         for proc in self.procs.values():
             proc.join(timeout=10.0)
+        for conn in self.conns.values():
+            conn.close()
 
 
 def _ray_task(fn: Job, key: Hashable, job: Any, q: Any) -> Any:

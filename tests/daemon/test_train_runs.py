@@ -239,3 +239,46 @@ def test_progress_on_a_terminal_is_a_live_line_per_seed_and_one_for_the_run():
     assert "seed 0: new run, 100 trials" in text
     assert re.search(r"seed 0 .*7/100 trials, 1 stand-up", text), repr(text)
     assert re.search(r"all .*7/200 trials, 1 stand-up, 0/2 runs finished, ETA", text)
+
+
+def _chatty_job(job: tuple[str, Path], report) -> str:
+    """Reports as fast as it can, each report larger than a pipe's buffer (so that its writer is
+    mid-write most of the time), until `job`'s marker file exists; the second run of a killed
+    worker finds it (the test writes it before the kill) and returns at once."""
+    name, marker = job
+    report({"pid": os.getpid()})
+    n, pad = 0, "x" * 200_000
+    while not marker.exists() or name == "other":
+        report({"n": n, "pad": pad})
+        n += 1
+        if name == "other" and n >= 2_000:
+            break
+    return f"{name} done after {n}"
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("kills", range(3))
+def test_a_worker_killed_mid_report_does_not_wedge_the_others(tmp_path, kills):
+    """Two local workers reporting without pause; one is killed (SIGKILL, as the kernel's
+    out-of-memory killer or a user would) while it reports. The other goes on reporting and
+    finishes, and the killed one's job runs again: a queue shared by the workers could be left
+    locked by the kill, and the run then waited for ever."""
+    from standup.daemon.training.pool import run_jobs
+
+    marker = tmp_path / "killed"
+    pids: dict[str, int] = {}
+    counts = {"chatty": 0, "other": 0}
+
+    def on_report(key, msg):
+        if "pid" in msg:
+            pids.setdefault(key, msg["pid"])
+        elif "n" in msg:
+            counts[key] += 1
+            if key == "chatty" and counts[key] == 200 and not marker.exists():
+                marker.write_text("")
+                os.kill(pids["chatty"], signal.SIGKILL)
+
+    results = run_jobs(_chatty_job, {"chatty": ("chatty", marker), "other": ("other", marker)}, workers=2,
+                       on_report=on_report, poll_s=0.05)
+    assert marker.exists()
+    assert results["other"] == "other done after 2000" and results["chatty"].startswith("chatty done")
