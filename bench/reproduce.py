@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1b|E1c|E1d|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7h|E7r \
+    python bench/reproduce.py E1|E1b|E1c|E1d|E1e|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7h|E7r \
         [--seeds 10] [--workers 2] [--ray [ADDRESS]]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
@@ -38,7 +38,7 @@ E1b  E1 (chapter 3's upper level: Q(lambda), R_sub, gamma 0.5) over E6b's lower 
     train-ch4-all.toml's actor-critic, noise and linear-term options, the final option learning
     the hold): the issue's "E1 again with whichever lower level is best". Compared with E1's.
     E1c: E1b with beta = 0.05 M(T) (sec. 3.3.1: 0.2); E1d: E1c with the linear term's
-    generations of 8 options, the best 2 (E6b: 16, 4).
+    generations of 8 options, the best 2 (E6b: 16, 4); E1e: E1b with those generations.
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -94,6 +94,8 @@ THESIS = {
     "E1b": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
     "E1c": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
+            "simulated_minutes": 30},
+    "E1e": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
     "E1d": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
@@ -158,7 +160,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     cfg, path = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
-    if exp in ("E1b", "E1c", "E1d"):   # chapter 3's upper level (R_sub, Q(lambda)) over E6b's lower level
+    if exp in ("E1b", "E1c", "E1d", "E1e"):   # chapter 3's upper level (R_sub, Q(lambda)) over E6b's lower level
         low = traincmd.load_train_config(default_path("train-ch4-all.toml"))[0].agent
         agent = dataclasses.replace(cfg.agent, actor_critic=low.actor_critic, noise=low.noise,
                                     hold_learning=low.hold_learning, linear_modules=low.linear_modules,
@@ -166,7 +168,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
                                     linear_pd_deg=low.linear_pd_deg)
         if exp in ("E1c", "E1d"):      # the upper level greedy four times more slowly
             agent = dataclasses.replace(agent, qlambda=dataclasses.replace(agent.qlambda, beta_per_trial=0.05))
-        if exp == "E1d":               # and the linear term's generations half the size
+        if exp in ("E1d", "E1e"):      # the linear term's generations half the size
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
                 agent.actor_critic, linear_population=8, linear_elite=2))
         return dataclasses.replace(cfg, agent=agent)
