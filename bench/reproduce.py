@@ -1,6 +1,6 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1b|E1c|E1d|E1e|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7h|E7r \
+    python bench/reproduce.py E1|E1b|E1c|E1d|E1e|E1f|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4|E6|E6b|E6g|E7|E7h|E7r \
         [--seeds 10] [--workers 2] [--ray [ADDRESS]]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
@@ -38,7 +38,8 @@ E1b  E1 (chapter 3's upper level: Q(lambda), R_sub, gamma 0.5) over E6b's lower 
     train-ch4-all.toml's actor-critic, noise and linear-term options, the final option learning
     the hold): the issue's "E1 again with whichever lower level is best". Compared with E1's.
     E1c: E1b with beta = 0.05 M(T) (sec. 3.3.1: 0.2); E1d: E1c with the linear term's
-    generations of 8 options, the best 2 (E6b: 16, 4); E1e: E1b with those generations.
+    generations of 8 options, the best 2 (E6b: 16, 4); E1e: E1b with those generations; E1f:
+    E1b with generations of 6, the best 2.
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -94,6 +95,8 @@ THESIS = {
     "E1b": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
     "E1c": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
+            "simulated_minutes": 30},
+    "E1f": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
     "E1e": {"runs_succeeding": 7, "of_runs": 10, "mean_trials_to_10th_success": 749, "subgoals": 4.3,
             "simulated_minutes": 30},
@@ -160,7 +163,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     cfg, path = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
-    if exp in ("E1b", "E1c", "E1d", "E1e"):   # chapter 3's upper level (R_sub, Q(lambda)) over E6b's lower level
+    if exp in ("E1b", "E1c", "E1d", "E1e", "E1f"):   # chapter 3's upper level (R_sub, Q(lambda)) over E6b's lower level
         low = traincmd.load_train_config(default_path("train-ch4-all.toml"))[0].agent
         agent = dataclasses.replace(cfg.agent, actor_critic=low.actor_critic, noise=low.noise,
                                     hold_learning=low.hold_learning, linear_modules=low.linear_modules,
@@ -171,6 +174,9 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         if exp in ("E1d", "E1e"):      # the linear term's generations half the size
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
                 agent.actor_critic, linear_population=8, linear_elite=2))
+        if exp == "E1f":               # generations of 6, the best 2
+            agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
+                agent.actor_critic, linear_population=6, linear_elite=2))
         return dataclasses.replace(cfg, agent=agent)
     if exp == "E1cell":
         return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach="cell"))

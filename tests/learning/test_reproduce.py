@@ -58,15 +58,15 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.route_deg[0][1] < -100.0 and p.linear_modules == "final" and p.actor_critic.alpha_l > 0.0
         assert cfg.randomize.mass > 0.0 and cfg.stop_after_successes == 10
         return
-    if exp in ("E1", "E1b", "E1c", "E1d", "E1e", "E1cell", "E1r15", "E1r20"):
+    if exp in ("E1", "E1b", "E1c", "E1d", "E1e", "E1f", "E1cell", "E1r15", "E1r20"):
         assert agent.grid.shape == (4, 4, 2) and not cfg.one_joint
         p = agent.params
         assert (p.upper, p.qlambda.gamma, p.use_r_sub) == ("qlambda", 0.5, True)
         # E1b: E6b's lower level under chapter 3's upper level
         assert (p.linear_score, any(p.linear_pd_deg), p.hold_learning) == \
-            (("lower", True, True) if exp in ("E1b", "E1c", "E1d", "E1e") else ("upper", False, False))
+            (("lower", True, True) if exp in ("E1b", "E1c", "E1d", "E1e", "E1f") else ("upper", False, False))
         assert p.qlambda.beta_per_trial == (0.05 if exp in ("E1c", "E1d") else 0.2)
-        assert p.actor_critic.linear_population == {"E1d": 8, "E1e": 8, "E1b": 16, "E1c": 16}.get(exp, 32)
+        assert p.actor_critic.linear_population == {"E1d": 8, "E1e": 8, "E1f": 6, "E1b": 16, "E1c": 16}.get(exp, 32)
         assert agent.params.reach == ("cell" if exp == "E1cell" else "ball")
         assert agent.reach == pytest.approx(math.radians({"E1r15": 15.0, "E1r20": 20.0}.get(exp, 10.0)))
         return
