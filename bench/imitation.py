@@ -23,7 +23,7 @@ from pathlib import Path
 from standup.config import default_path
 from standup.daemon.training.train import load_train_config
 from standup.learning import imitation
-from standup.learning.weights import load_weights, read_weights
+from standup.learning.weights import load_weights, robot_fingerprint
 from standup.sim_bus.learning_env import SimLearningEnv
 from standup.sim_bus.teacher import PD_SEQUENCE_DEG, agent_stand_up, pd_stand_up
 
@@ -39,7 +39,8 @@ def main() -> int:
     a = ap.parse_args()
     env = SimLearningEnv(seed=a.seed)
     if a.from_weights:
-        agent = load_weights(a.from_weights, read_weights(a.from_weights)[0]["robot_fingerprint"])[0]
+        # refused if learned on another robot model than the one recorded on here
+        agent = load_weights(a.from_weights, robot_fingerprint(default_path("robot.urdf"), default_path("robot.toml")))[0]
         teacher = next((t for t in (agent_stand_up(env, agent) for _ in range(a.tries)) if t.stood), None)
         if teacher is None:
             print(f"{a.from_weights}: no stand-up in {a.tries} frozen trials: no teacher written", file=sys.stderr)

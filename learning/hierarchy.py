@@ -493,6 +493,9 @@ class HierarchicalAgent:
             memory = self.current.desired_rates
             # eq. 3.20, upper part; 0 before the first stand-up (end of sec. 3.2.3)
             r_end = 0.0 if memory is None else rate_match(rates, memory, p.s_thetadot_deg_s * D)
+            # the linear term's score takes 4.43 toward standing still before a memory exists
+            # (with 0 an option hovering 12 deg off its sub-goal outscores one achieving it in 0.5 s)
+            scored_end = r_end if memory is not None else stillness(rates, p.s_thetadot_deg_s * D)
             final = self.goal_cell == self.final_cell
             if not self.frozen and not (final and p.hold_learning):
                 self.current.ac.update(x_prev, a, 0.0, x, terminal_value=r_end)
@@ -506,15 +509,14 @@ class HierarchicalAgent:
                 return self._act(obs)
             if self.route is not None:
                 if self._linear and not self.frozen:
-                    self.current.ac.end_option(self._lower_score(obs.t, self._reached_reward(rates, memory))
+                    self.current.ac.end_option(self._lower_score(obs.t, scored_end)
                                                if self._lower_scored else self.option_return)
                 if not self._choose(obs):
                     return self._end(obs, "no sub-goal left", upper_done=True)
                 return self._act(obs)
             next_cell = self.grid.cell(posture)
             if self._linear and not self.frozen:
-                self.current.ac.end_option(self._lower_score(obs.t, self._reached_reward(rates, memory))
-                                           if self._lower_scored else
+                self.current.ac.end_option(self._lower_score(obs.t, scored_end) if self._lower_scored else
                                            self.option_return + self._option_discount(obs.t) * self.q.value(next_cell))
             if p.upper == "smdp":
                 reward, discount = self.option_return, self._option_discount(obs.t)
@@ -537,14 +539,6 @@ class HierarchicalAgent:
     def _lower_discount(self, t: float) -> float:
         """e^{-(t - t_option)/tau} of the lower level's return (tau of 3.12)."""
         return math.exp(-(t - self.t_option) / self.params.actor_critic.tau)
-
-    def _reached_reward(self, rates: np.ndarray, memory: np.ndarray | None) -> float:
-        """4.43 for an achieved sub-goal as the linear term's score takes it: the rates' match
-        to the desired-velocity memory, or before the first stand-up sets one, to standing
-        still (the critic's terminal reward is 0 then, end of sec. 3.2.3). Why: with 0 an option
-        that hovers 12 deg off its sub-goal outscores one that achieves it after 0.5 s."""
-        s = self.params.s_thetadot_deg_s * D
-        return rate_match(rates, memory, s) if memory is not None else stillness(rates, s)
 
     def _lower_score(self, t: float, terminal: float | None) -> float:
         """The option's return under the lower level's reward (`linear_score` "lower"): what it
@@ -581,15 +575,15 @@ class HierarchicalAgent:
         if not self._explore_option and not upper_done and not self.frozen:
             self.current.mean_tries.append(stood)    # an option that did not achieve, or the final's stand-up
         fell = outcome in (Outcome.FELL.value, Outcome.JUMPED.value)
+        # eq. 4.43 at the final goal: the rates' match to standing still
+        still = stillness(self.rates(obs), p.s_thetadot_deg_s * D) if stood else None
         module_learning = self.t_final is None or p.hold_learning
         if module_learning and self._last is not None and not self.frozen:
             x_prev, a = self._last
             if fell:
                 self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=p.fall_reward)
-            elif stood and p.hold_learning:
-                # eq. 4.43 at the final goal: the rates' match to standing still
-                r_end = stillness(self.rates(obs), p.s_thetadot_deg_s * D)
-                self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=r_end)
+            elif still is not None and p.hold_learning:
+                self.current.ac.update(x_prev, a, 0.0, self.lower_state(obs), terminal_value=still)
         next_cell, discount = None, None
         # eq. 4.35 for the last option: standing on is worth 3.0 tau_u (4.19, y = h)
         option_value = self.option_return + self._option_discount(obs.t) * p.upper_tau * (
@@ -597,9 +591,7 @@ class HierarchicalAgent:
         if self._linear and not self.frozen:
             if self._lower_scored:
                 # 4.43 at a stand-up (the stillness the final option learns through the hold)
-                terminal = (p.fall_reward if fell else stillness(self.rates(obs), p.s_thetadot_deg_s * D) if stood
-                            else None)
-                self.current.ac.end_option(self._lower_score(obs.t, terminal))
+                self.current.ac.end_option(self._lower_score(obs.t, p.fall_reward if fell else still))
             else:
                 # the linear term learns from options that ended in a state, not from cut ones
                 self.current.ac.end_option(option_value if stood or fell else None)

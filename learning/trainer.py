@@ -4,16 +4,22 @@ from __future__ import annotations
 
 from typing import Callable
 
-from standup.learning.episode import Environment
+from standup.learning.episode import Environment, Observation
 from standup.learning.hierarchy import HierarchicalAgent, TrialRecord
 
 
-def run_trial(agent: HierarchicalAgent, env: Environment) -> TrialRecord:
-    """One trial from the lying robot to its end; the agent learns on the way."""
+def run_trial(agent: HierarchicalAgent, env: Environment,
+              on_step: Callable[[Observation], None] | None = None) -> TrialRecord:
+    """One trial from the lying robot to its end; the agent learns on the way. `on_step` sees
+    every observation, the first (the reset's) included."""
     obs = env.reset()
+    if on_step is not None:
+        on_step(obs)
     cmd = agent.start_trial(obs)
     while cmd is not None:
         obs = env.advance(cmd)
+        if on_step is not None:
+            on_step(obs)
         cmd = agent.step(obs)
     return agent.record
 

@@ -18,9 +18,10 @@ import math
 
 import numpy as np
 
-from standup.learning.episode import ServoCommand
+from standup.learning.episode import Observation, ServoCommand
 from standup.learning.hierarchy import HierarchicalAgent
 from standup.learning.imitation import Teacher
+from standup.learning.trainer import run_trial
 from standup.sim_bus.learning_env import SimLearningEnv
 
 D = math.pi / 180.0
@@ -55,19 +56,18 @@ def pd_stand_up(env: SimLearningEnv, sequence_deg=PD_SEQUENCE_DEG, switch_deg: f
 def agent_stand_up(env: SimLearningEnv, agent: HierarchicalAgent, rest_deg: float = 3.0) -> Teacher:
     """One frozen trial of `agent` from `env`'s lying start; `Teacher.stood` says whether it
     stood up (the agent's own judgement: the task rules' stand-up with its final option driving)."""
+    rows: list[tuple[float, ...]] = []
+
+    def keep(o: Observation) -> None:
+        if o.outcome is None:              # the judge may end a learning step early: not kept
+            rows.append((o.t, *o.x[:3], o.theta_m, o.head_height))
+
     frozen, agent.frozen = agent.frozen, True
     try:
-        o = env.reset()
-        rows = [(o.t, *o.x[:3], o.theta_m, o.head_height)]
-        cmd = agent.start_trial(o)
-        while cmd is not None:
-            o = env.advance(cmd)
-            if o.outcome is None:          # the judge may end a learning step early: not kept
-                rows.append((o.t, *o.x[:3], o.theta_m, o.head_height))
-            cmd = agent.step(o)
+        record = run_trial(agent, env, keep)
     finally:
         agent.frozen = frozen
-    return _teacher(rows, agent.record.outcome == "stood", rest_deg)
+    return _teacher(rows, record.outcome == "stood", rest_deg)
 
 
 def _teacher(rows: list[tuple[float, ...]], stood: bool, rest_deg: float) -> Teacher:

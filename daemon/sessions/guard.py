@@ -197,11 +197,10 @@ class SessionGuard:
                 "luckless": self.luckless, "trial": agent.trials}
         if self.noise is not None:
             with_learning_params(agent, noise=self.noise)
-        _, arrays = self.best
+        best = restore_agent(agent.params, *self.best).modules
         for cell, m in agent.modules.items():
-            spread = arrays.get(f"m{cell}_linear_spread")
-            if spread is not None and spread.shape == m.ac.linear_spread.shape:
-                m.ac.linear_spread[:] = spread
+            if cell in best:
+                m.ac.linear_spread[:] = best[cell].ac.linear_spread
         self.best, self.best_trial = agent_state(agent), agent.trials
         self.best_rate, self.best_fallbacks, self.shrinks, self.luckless = None, 0, 0, 0
         self.outcomes.clear()
