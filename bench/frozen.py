@@ -2,7 +2,7 @@
 daemon and the CAN path, each trial from the daemon's own reset, on more than one robot.
 
     .venv/bin/python bench/frozen.py [--weights config/demo-weights.npz] [--trials 20] [--workers 2]
-                                   [--no-realtime] [--robots sim_real,other]
+                                   [--no-realtime] [--robots sim_real,other] [--out FILE]
 
 Each figure is one `standup demo --frozen --schedule none` process (the simulated robot on a
 private bus, the daemon driving it with the learner frozen and sigma = 0): the nominal robot
@@ -15,7 +15,8 @@ through the daemon (bench/demo_runs.py's `calibrate`, as `standup ctl calibrate`
 bench/runs/frozen/calibration/), and their runs load what it found. `--robots` judges some of
 them only (names as in frozen.json): the others' figures are kept, each with the command and
 date that made it, if they are of the same weights. Runs go to bench/runs/frozen/<robot>/ (kept
-out of git); the counts go to bench/results/frozen.json:
+out of git); the counts go to bench/results/frozen.json (the bundled weights' record, which issue
+13 asks for; `--out` writes another file, for weights that are not bundled):
 
     {"weights": path, "sha256": of the file, "one_joint": bool,
      "nominal": {"stood": n, "trials": N, "command": ..., "date": ...},
@@ -66,6 +67,8 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--no-realtime", action="store_true", help="leave out the real-time run")
     ap.add_argument("--workers", type=int, default=2, help="lockstep runs at a time")
+    ap.add_argument("--out", default=str(HERE / "results" / "frozen.json"),
+                    help="the counts' file (default bench/results/frozen.json, the bundled weights')")
     ap.add_argument("--robots", default=",".join(ROBOTS),
                     help=f"comma-separated, of {', '.join(ROBOTS)}; the others' figures in frozen.json are kept")
     a = ap.parse_args()
@@ -77,7 +80,7 @@ def main() -> int:
     res: dict = {"weights": str(weights.relative_to(HERE.parent)) if weights.is_relative_to(HERE.parent) else str(weights),
                  "sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
                  "one_joint": bool(header["params"]["one_joint"])}
-    path = HERE / "results" / "frozen.json"
+    path = Path(a.out)
     kept = json.loads(path.read_text()) if path.exists() else {}
     if set(robots) != set(ROBOTS) and kept.get("sha256") == res["sha256"]:
         # the figures not run now, of the same weights: kept, each with the command that made it
