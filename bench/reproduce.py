@@ -1,8 +1,8 @@
 """Thesis reproductions of chapter 3 with `standup train`, resumable, figures beside the thesis's.
 
-    python bench/reproduce.py E1|E1b|E1c|E1d|E1e|E1f|E1g|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4 \
+    python bench/reproduce.py E1|E1b|E1c|E1d|E1e|E1f|E1g|E1h|E1cell|E1r15|E1r20|E2|E2ar15|E2a|E2b|E2c|E3|E4 \
         [--seeds 10] [--workers 2] [--ray [ADDRESS]]
-    python bench/reproduce.py E6|E6b|E6g|E6gs|E6gJ|E6gJs|E7|E7h|E7r [...]
+    python bench/reproduce.py E6|E6b|E6g|E6gs|E6gJ|E6gJs|E6gJf|E7|E7h|E7r [...]
 
 Runs live in bench/runs/<id>/ (per-seed trial records, checkpoints, weights; started again, each
 seed resumes from its checkpoint). The summary goes to bench/results/<id>.json and a markdown
@@ -25,8 +25,9 @@ E6g  E6b's lower level on a fixed route of seven grid postures, one step apart i
     whether the lower level passes the grid's postures and stands when given the sequence.
     E6gJ: the same on route J, the route with the knee bent on the foot that E1e's seed 3 kept to
     ((0, -150, 25), (0, -100, 25) where route H has the knee straight); E6gJs: E6gJ with the
-    linear term's spread started at 0.5 and kept above 0.15 (E6b: 0.3, 0.05; the defaults of
-    learning.actor_critic); E6gs: E6g with that spread.
+    linear term's spread started at 0.5 and kept above 0.15 (learning.actor_critic's defaults;
+    E6b: 0.3 and 0.05); E6gs: E6g with that spread; E6gJf: E6gJ with that spread for the final
+    option alone (HRLParams.final_linear_sigma).
 E7h  sec. 4.9 as E7, on E6b's learner, the teacher a learned stand-up through the grid's
     postures (config/teacher-route-h.csv: E6g seed 0's weights, frozen, `bench/imitation.py
     --from-weights`): the upper level's initial action values along its via-points' cells.
@@ -44,7 +45,8 @@ E1b  E1 (chapter 3's upper level: Q(lambda), R_sub, gamma 0.5) over E6b's lower 
     the hold): the issue's "E1 again with whichever lower level is best". Compared with E1's.
     E1c: E1b with beta = 0.05 M(T) (sec. 3.3.1: 0.2); E1d: E1c with the linear term's
     generations of 8 options, the best 2 (E6b: 16, 4); E1e: E1b with those generations; E1f:
-    E1b with generations of 6, the best 2; E1g: E1e with E6gJs's spread.
+    E1b with generations of 6, the best 2; E1g: E1e with E6gJs's spread; E1h: E1e with that
+    spread for the final option alone (HRLParams.final_linear_sigma).
 E1cell  E1 with a sub-goal counted achieved once the robot is in its grid cell (HRLParams.reach
     = "cell") instead of within 10 deg of it: our robot's own stand-up passes the grid's
     postures at 9-17 deg (bench/RESULTS.md), so this asks what E1's 0/10 owes to that test.
@@ -89,6 +91,7 @@ import numpy as np
 
 from standup.config import default_path
 from standup.daemon.training import train as traincmd
+from standup.learning.actor_critic import ActorCriticParams
 from standup.learning.hierarchy import HRLParams
 from standup.learning.plain import PlainParams
 
@@ -105,8 +108,8 @@ _E6 = {"runs_succeeding": None, "of_runs": None, "mean_trials_to_10th_success": 
        "simulated_minutes": None}
 _E7 = _E6 | {"mean_trials_to_10th_success": 242}
 THESIS = {
-    **{e: _E1 for e in ("E1", "E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1cell", "E1r15", "E1r20")},
-    "E2a": _E2A, "E2ar15": _E2A,
+    **{e: dict(_E1) for e in ("E1", "E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1h", "E1cell", "E1r15", "E1r20")},
+    "E2a": _E2A, "E2ar15": dict(_E2A),
     "E2b": {"runs_succeeding": 10, "of_runs": 10, "mean_trials_to_10th_success": 375, "subgoals": 4.5,
             "simulated_minutes": 16},
     "E2c": {"runs_succeeding": 2, "of_runs": 10, "mean_trials_to_10th_success": 463, "subgoals": 4.0,
@@ -115,8 +118,8 @@ THESIS = {
            "simulated_minutes": 56},
     "E4": {"runs_succeeding": 0, "of_runs": 10, "runs_with_a_stand_up": 0,
            "mean_trials_to_10th_success": None, "subgoals": None, "simulated_minutes": None},
-    **{e: _E6 for e in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs")},
-    **{e: _E7 for e in ("E7", "E7h", "E7r")},
+    **{e: dict(_E6) for e in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E6gJf")},
+    **{e: dict(_E7) for e in ("E7", "E7h", "E7r")},
 }
 #: Experiments that are run as a group, one after the other.
 GROUPS = {"E2": ("E2a", "E2b", "E2c")}
@@ -125,8 +128,11 @@ E2_STEP_DEG = {"E2a": 25.0, "E2b": 30.0, "E2c": 50.0}
 #: Route J (E6gJ): route H with the knee bent on the foot, as E1e's seed 3 chose it, deg.
 ROUTE_J = ((90.0, -50.0, 25.0), (60.0, -100.0, 25.0), (30.0, -100.0, 0.0), (0.0, -150.0, 25.0),
            (0.0, -100.0, 25.0), (0.0, -50.0, 0.0), (0.0, 0.0, 0.0))
-#: The linear term's spread of E6gs, E6gJs and E1g: started at 0.5, kept above 0.15.
-WIDE = {"linear_sigma": 0.5, "linear_sigma_min": 0.15}
+#: The linear term's spread of E6gs, E6gJs and E1g: learning.actor_critic's defaults (started at
+#: 0.5, kept above 0.15), wider than config/train-ch4-all.toml's 0.3 and 0.05.
+WIDE = {"linear_sigma": ActorCriticParams.linear_sigma, "linear_sigma_min": ActorCriticParams.linear_sigma_min}
+#: The same for the final option alone (E6gJf, E1h): HRLParams.final_linear_sigma.
+FINAL_WIDE = (ActorCriticParams.linear_sigma, ActorCriticParams.linear_sigma_min)
 
 
 def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
@@ -142,13 +148,15 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     if exp == "E7r":   # the config trains the bundled weights on; the experiment ends at the 10th
         return dataclasses.replace(traincmd.load_train_config(default_path("train-route.toml"))[0],
                                    stop_after_successes=10)
-    if exp in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E7", "E7h"):
+    if exp in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E6gJf", "E7", "E7h"):
         name = {"E6b": "train-ch4-all.toml", "E7h": "train-ch4-all.toml", "E6": "train-ch4.toml",
                 "E7": "train-ch4.toml"}.get(exp, "train-ch4-grid-route.toml")
         cfg = traincmd.load_train_config(default_path(name))[0]
         agent = cfg.agent
-        if exp in ("E6gJ", "E6gJs"):
+        if exp in ("E6gJ", "E6gJs", "E6gJf"):
             agent = dataclasses.replace(agent, route_deg=ROUTE_J)
+        if exp == "E6gJf":
+            agent = dataclasses.replace(agent, final_linear_sigma=FINAL_WIDE)
         if exp in ("E6gs", "E6gJs"):
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(agent.actor_critic, **WIDE))
         cfg = dataclasses.replace(cfg, agent=agent)
@@ -159,7 +167,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
     cfg, path = traincmd.load_train_config(None)
     if exp == "E1":
         return cfg
-    if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g"):   # chapter 3's upper level (R_sub, Q(lambda)) over E6b's lower level
+    if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1h"):   # chapter 3's upper level over E6b's lower level
         low = traincmd.load_train_config(default_path("train-ch4-all.toml"))[0].agent
         agent = dataclasses.replace(cfg.agent, actor_critic=low.actor_critic, noise=low.noise,
                                     hold_learning=low.hold_learning, linear_modules=low.linear_modules,
@@ -167,11 +175,13 @@ def config_for(exp: str) -> traincmd.TrainConfig:
                                     linear_pd_deg=low.linear_pd_deg)
         if exp in ("E1c", "E1d"):      # the upper level greedy four times more slowly
             agent = dataclasses.replace(agent, qlambda=dataclasses.replace(agent.qlambda, beta_per_trial=0.05))
-        if exp in ("E1d", "E1e", "E1g"):   # the linear term's generations half the size
+        if exp in ("E1d", "E1e", "E1g", "E1h"):   # the linear term's generations half the size
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
                 agent.actor_critic, linear_population=8, linear_elite=2))
         if exp == "E1g":
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(agent.actor_critic, **WIDE))
+        if exp == "E1h":
+            agent = dataclasses.replace(agent, final_linear_sigma=FINAL_WIDE)
         if exp == "E1f":               # generations of 6, the best 2
             agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
                 agent.actor_critic, linear_population=6, linear_elite=2))

@@ -95,6 +95,14 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   every option. Why: the cross-entropy method's mean reaches a sub-goal long before its
   explored draws do, and with every option exploring, the chance that a route's later modules
   are started at all is the product of the earlier draws' chances.
+- `final_linear_sigma` = (s0, s_min): the final goal's module starts its linear term's
+  cross-entropy spread at s0 and keeps it above s_min, the other modules keeping
+  actor_critic.linear_sigma and linear_sigma_min, as eq. 3.21 gives the final sub-goal a noise
+  level of its own (sigma_0). Why: the intermediate options achieve their postures best with a
+  narrow spread (an explored option that misses makes the upper level keep to the lying
+  postures), while the final option must learn the hold from whichever arrival the upper level
+  has settled on, and with the narrow spread its spread falls to the floor before it has (the
+  route E1e's runs keep to: 0 of 10 runs given it; bench/RESULTS.md, E6gJ and E1h).
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
   until the 10-deg ball around upright: its module goes on learning through the hold, with
   4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
@@ -184,6 +192,7 @@ class HRLParams:
     linear_pd_deg: tuple[float, float] = (0.0, 0.0)          # (N m/deg, N m s/deg): 4.41's PD init (see above)
     linear_explore: str = "every"                            # "every" | "failing": which options explore 4.41's term
     linear_score: str = "upper"                              # "upper" | "lower": what scores an option (see above)
+    final_linear_sigma: tuple[float, float] = (0.0, 0.0)     # the final option's 4.41 spread, start and floor (see above)
     lower: str = "plain"                                     # "plain" | "robust" (sec. 5.5, see above)
     robust: RobustLowerParams = RobustLowerParams()          # the disturber's, with lower = "robust"
 
@@ -203,6 +212,10 @@ class HRLParams:
                              "and the two-joint robot")
         if self.linear_explore not in ("every", "failing"):
             raise ValueError(f"HRLParams linear_explore: expected 'every' or 'failing', got {self.linear_explore!r}")
+        if len(self.final_linear_sigma) != 2 or min(self.final_linear_sigma) < 0.0 or (
+                any(self.final_linear_sigma) and not self.final_linear_sigma[0] > 0.0):
+            raise ValueError("HRLParams final_linear_sigma: expected (start > 0, floor >= 0), or (0, 0) for the "
+                             f"other options' spread, got {self.final_linear_sigma!r}")
         if self.linear_score not in ("upper", "lower"):
             raise ValueError(f"HRLParams linear_score: expected 'upper' or 'lower', got {self.linear_score!r}")
         if self.lower not in ("plain", "robust"):
@@ -319,15 +332,25 @@ class HierarchicalAgent:
         m = self.modules.get(cell)
         if m is None:
             p = self.params
-            ac = (ActorDisturberCritic(p.actor_critic, p.robust, self.net_params, self.net_params, self.n_joints)
+            acp = self.module_params(cell)
+            ac = (ActorDisturberCritic(acp, p.robust, self.net_params, self.net_params, self.n_joints)
                   if p.lower == "robust" else
-                  ActorCritic(p.actor_critic, self.net_params, self.net_params, self.n_joints))
+                  ActorCritic(acp, self.net_params, self.net_params, self.n_joints))
             m = Module(self.goals.point(cell), ac)
             if any(p.linear_pd_deg):
                 self._pd_init(m)
             if not self.frozen:           # frozen: an untrained module for this trial only
                 self.modules[cell] = m
         return m
+
+    def module_params(self, cell: int) -> ActorCriticParams:
+        """The actor-critic parameters of `cell`'s module: the agent's, and for the final goal's
+        its own linear-term spread if `final_linear_sigma` gives one."""
+        p = self.params
+        if cell != self.final_cell or not any(p.final_linear_sigma):
+            return p.actor_critic
+        return dataclasses.replace(p.actor_critic, linear_sigma=p.final_linear_sigma[0],
+                                   linear_sigma_min=p.final_linear_sigma[1])
 
     def _pd_init(self, m: Module) -> None:
         """4.41's linear term initialised as the PD servo toward the module's sub-goal with the
@@ -656,12 +679,12 @@ def with_learning_params(agent: HierarchicalAgent, actor_critic: ActorCriticPara
     ac_params = agent.params.actor_critic
     agent._linear = ac_params.alpha_l > 0.0
     agent._lower_scored = agent._linear and agent.params.linear_score == "lower"
-    for m in agent.modules.values():
-        ac = m.ac
-        if (ac.params.tau_n, ac.params.dt) != (ac_params.tau_n, ac_params.dt):
-            ac._noise = LowPassNoise(agent.n_joints, tau_n=ac_params.tau_n, dt=ac_params.dt)
-        ac.params = ac_params
-        ac.critic.params = ac_params
+    for cell, m in agent.modules.items():
+        ac, acp = m.ac, agent.module_params(cell)
+        if (ac.params.tau_n, ac.params.dt) != (acp.tau_n, acp.dt):
+            ac._noise = LowPassNoise(agent.n_joints, tau_n=acp.tau_n, dt=acp.dt)
+        ac.params = acp
+        ac.critic.params = acp
     return agent
 
 

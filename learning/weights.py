@@ -67,7 +67,8 @@ def params_to_dict(params: HRLParams) -> dict[str, Any]:
         # header, same params fingerprint, so they resume and load as they did
         del d["lower"], d["robust"]
     # likewise the linear term's options of chapter 4 at the values files had before them
-    for key, default in (("linear_score", "upper"), ("linear_explore", "every"), ("linear_pd_deg", [0.0, 0.0])):
+    for key, default in (("linear_score", "upper"), ("linear_explore", "every"), ("linear_pd_deg", [0.0, 0.0]),
+                         ("final_linear_sigma", [0.0, 0.0])):
         if d[key] == default:
             del d[key]
     return d
@@ -80,7 +81,7 @@ def params_from_dict(d: dict[str, Any]) -> HRLParams:
     d["noise"] = NoiseSchedule(**d["noise"])
     if "robust" in d:
         d["robust"] = RobustLowerParams(**d["robust"])
-    for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg", "linear_pd_deg"):
+    for k in ("grid_lo_deg", "grid_hi_deg", "grid_step_deg", "linear_pd_deg", "final_linear_sigma"):
         if k in d:
             d[k] = tuple(d[k])
     d["route_deg"] = tuple(tuple(r) for r in d.get("route_deg", ()))

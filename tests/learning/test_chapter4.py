@@ -398,3 +398,39 @@ def test_failing_exploration_explores_the_options_whose_term_fails():
     assert list(back.module(0).mean_tries) == list(agent.module(0).mean_tries)
     with pytest.raises(ValueError, match="linear_explore"):
         dataclasses.replace(ROUTE, linear_explore="sometimes")
+
+
+def test_the_final_option_keeps_a_spread_of_its_own(tmp_path):
+    """final_linear_sigma: the final goal's module explores its linear term from its own start
+    spread and keeps its own floor, the others the agent's; through a CEM step, new learning
+    parameters (sec. 3.4's transfer) and a weights round trip. (0, 0) keeps every file as before."""
+    from standup.learning.hierarchy import with_learning_params
+    from standup.learning.weights import load_weights, params_to_dict, save_weights
+
+    base = dataclasses.replace(ROUTE, actor_critic=LINEAR_ALL, linear_modules="all")
+    assert "final_linear_sigma" not in params_to_dict(base)          # old files' fingerprints unchanged
+    p = dataclasses.replace(base, final_linear_sigma=(0.5, 0.15))
+    agent = HierarchicalAgent(p, np.random.default_rng(0))
+    first, final = agent.module(0), agent.module(agent.final_cell)
+    assert np.all(first.ac.linear_spread == LINEAR_ALL.linear_sigma)
+    assert np.all(final.ac.linear_spread == 0.5)
+    # generations of equal draws collapse the elite's spread: each module falls to its own floor
+    for m in (first, final):
+        for _ in range(20 * m.ac.params.linear_population):
+            m.ac.reset(np.zeros(6), agent.rng)
+            m.ac._explored, m.ac._drawn = True, np.zeros_like(m.ac.linear)
+            m.ac.end_option(1.0)
+    assert np.allclose(first.ac.linear_spread, LINEAR_ALL.linear_sigma_min)
+    assert np.allclose(final.ac.linear_spread, 0.15)
+    with_learning_params(agent, dataclasses.replace(LINEAR_ALL, alpha_a=0.05))
+    assert (final.ac.params.linear_sigma_min, final.ac.params.alpha_a) == (0.15, 0.05)
+    assert first.ac.params.linear_sigma_min == LINEAR_ALL.linear_sigma_min
+    save_weights(tmp_path / "w.npz", agent, "fp")
+    for back in (restore_agent(agent.params, *agent_state(agent)), load_weights(tmp_path / "w.npz", "fp", agent.params)[0]):
+        assert back.params.final_linear_sigma == (0.5, 0.15)
+        fin = back.module(back.final_cell)
+        assert fin.ac.params.linear_sigma_min == 0.15 and np.allclose(fin.ac.linear_spread, 0.15)
+        assert back.module(0).ac.params.linear_sigma_min == LINEAR_ALL.linear_sigma_min
+    for bad in ((0.0, 0.1), (0.5, -0.1), (0.5,)):
+        with pytest.raises(ValueError, match="final_linear_sigma"):
+            dataclasses.replace(base, final_linear_sigma=bad)

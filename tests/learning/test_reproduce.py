@@ -35,13 +35,13 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.hip_range_deg == (-150.0, 0.0)
         return
     assert isinstance(agent, HierarchicalAgent)
-    if exp in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E7", "E7h"):
+    if exp in ("E6", "E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E6gJf", "E7", "E7h"):
         p = agent.params
         assert (p.upper, p.hold_learning, p.qlambda.lam, p.fall_reward, p.reach_deg) == ("smdp", True, 0.0, -1.0, 10.0)
         assert p.actor_critic.alpha_l > 0.0 and not cfg.one_joint
         # E6b, E6g: every option learns 4.41's term on every angle and rate from a PD, ranked by
         # its own reward, explored where it fails; E6, E7 the final's on the pitch
-        b6 = exp in ("E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E7h")
+        b6 = exp in ("E6b", "E6g", "E6gs", "E6gJ", "E6gJs", "E6gJf", "E7h")
         assert (p.linear_modules, p.actor_critic.linear_inputs) == (("all", "all") if b6 else ("final", "pitch"))
         assert (p.linear_score, p.linear_explore, any(p.linear_pd_deg)) == \
             (("lower", "failing", True) if b6 else ("upper", "every", False))
@@ -54,7 +54,8 @@ def test_experiment_config_builds_and_steps(exp):
             steps = np.abs(np.diff(np.array(p.route_deg), axis=0)) / (30.0, 50.0, 25.0)
             assert np.all(steps <= 1.0 + 1e-9)            # one step of the grid apart
             # route J bends the knee on the foot where route H keeps it straight
-            assert (p.route_deg[3][2] == 25.0) == (exp in ("E6gJ", "E6gJs"))
+            assert (p.route_deg[3][2] == 25.0) == (exp in ("E6gJ", "E6gJs", "E6gJf"))
+            assert p.final_linear_sigma == ((0.5, 0.15) if exp == "E6gJf" else (0.0, 0.0))
         if b6:    # E6gs, E6gJs: the linear term's spread wider (learning.actor_critic's defaults)
             assert (p.actor_critic.linear_sigma, p.actor_critic.linear_sigma_min) == \
                 ((0.5, 0.15) if exp in ("E6gs", "E6gJs") else (0.3, 0.05))
@@ -66,18 +67,20 @@ def test_experiment_config_builds_and_steps(exp):
         assert p.route_deg[0][1] < -100.0 and p.linear_modules == "final" and p.actor_critic.alpha_l > 0.0
         assert cfg.randomize.mass > 0.0 and cfg.stop_after_successes == 10
         return
-    if exp in ("E1", "E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1cell", "E1r15", "E1r20"):
+    if exp in ("E1", "E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1h", "E1cell", "E1r15", "E1r20"):
         assert agent.grid.shape == (4, 4, 2) and not cfg.one_joint
         p = agent.params
         assert (p.upper, p.qlambda.gamma, p.use_r_sub) == ("qlambda", 0.5, True)
         # E1b: E6b's lower level under chapter 3's upper level
         assert (p.linear_score, any(p.linear_pd_deg), p.hold_learning) == \
-            (("lower", True, True) if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g") else ("upper", False, False))
+            (("lower", True, True) if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1h") else ("upper", False, False))
         assert p.qlambda.beta_per_trial == (0.05 if exp in ("E1c", "E1d") else 0.2)
-        assert p.actor_critic.linear_population == {"E1d": 8, "E1e": 8, "E1g": 8, "E1f": 6, "E1b": 16, "E1c": 16}.get(exp, 32)
-        if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g"):     # E1g: E6gJs's wider spread
+        population = {"E1d": 8, "E1e": 8, "E1g": 8, "E1h": 8, "E1f": 6, "E1b": 16, "E1c": 16}
+        assert p.actor_critic.linear_population == population.get(exp, 32)
+        if exp in ("E1b", "E1c", "E1d", "E1e", "E1f", "E1g", "E1h"):     # E1g: E6gJs's wider spread; E1h: the final's
             assert (p.actor_critic.linear_sigma, p.actor_critic.linear_sigma_min) == \
                 ((0.5, 0.15) if exp == "E1g" else (0.3, 0.05))
+            assert p.final_linear_sigma == ((0.5, 0.15) if exp == "E1h" else (0.0, 0.0))
         assert agent.params.reach == ("cell" if exp == "E1cell" else "ball")
         assert agent.reach == pytest.approx(math.radians({"E1r15": 15.0, "E1r20": 20.0}.get(exp, 10.0)))
         return
