@@ -16,7 +16,8 @@ bench/runs/frozen/calibration/), and their runs load what it found. `--robots` j
 them only (names as in frozen.json): the others' figures are kept, each with the command and
 date that made it, if they are of the same weights. Runs go to bench/runs/frozen/<robot>/ (kept
 out of git); the counts go to bench/results/frozen.json (the bundled weights' record, which issue
-13 asks for; `--out` writes another file, for weights that are not bundled):
+13 asks for). `--out F` writes another file, for weights that are not bundled, and their runs to
+bench/runs/<F's stem>/<robot>/:
 
     {"weights": path, "sha256": of the file, "one_joint": bool,
      "nominal": {"stood": n, "trials": N, "command": ..., "date": ...},
@@ -50,9 +51,9 @@ ROBOTS = {"nominal": ("nominal", "lockstep"), "sim_real": ("sim_real", "lockstep
           "realtime_nominal": ("nominal", "realtime")}
 
 
-def judge(weights: Path, robot: str, trials: int, calibration: dict[str, Path]) -> dict:
+def judge(weights: Path, robot: str, trials: int, calibration: dict[str, Path], runs: Path) -> dict:
     sim, timing = ROBOTS[robot]
-    out = HERE / "runs" / "frozen" / robot
+    out = runs / robot
     shutil.rmtree(out, ignore_errors=True)
     cal = calibration.get(SIM[sim])
     code, res = run_demo(demo_command(weights, SIM[sim], out, trials, 0, timing, frozen=True, calibration=cal), out)
@@ -87,15 +88,16 @@ def main() -> int:
         res |= {r: kept[r] | {k: kept[r].get(k, kept.get(k)) for k in ("command", "date")}
                 for r in ROBOTS if r not in robots and r in kept}
     sims = {SIM[ROBOTS[r][0]] for r in robots}
-    calibration = {sim: calibrate(sim, HERE / "runs" / "frozen" / "calibration") for sim in sorted(sims & CALIBRATED)}
+    runs = HERE / "runs" / path.stem          # frozen.json's in bench/runs/frozen/, another file's beside
+    calibration = {sim: calibrate(sim, runs / "calibration") for sim in sorted(sims & CALIBRATED)}
     command = ".venv/bin/python bench/frozen.py " + " ".join(sys.argv[1:])
     lockstep = [r for r in robots if ROBOTS[r][1] == "lockstep"]
     with ThreadPoolExecutor(a.workers) as pool:      # lockstep runs wait for nothing but the CPU
-        for robot, out in zip(lockstep, pool.map(lambda r: judge(weights, r, a.trials, calibration), lockstep)):
+        for robot, out in zip(lockstep, pool.map(lambda r: judge(weights, r, a.trials, calibration, runs), lockstep)):
             res[robot] = out | {"command": command, "date": dt.date.today().isoformat()}
             print(f"{robot}: {out['stood']} of {out['trials']} stood", flush=True)
     if "realtime_nominal" in robots and not a.no_realtime:     # alone: real time wants a quiet machine
-        res["realtime_nominal"] = judge(weights, "realtime_nominal", a.trials, calibration) | {
+        res["realtime_nominal"] = judge(weights, "realtime_nominal", a.trials, calibration, runs) | {
             "command": command, "date": dt.date.today().isoformat()}
         print(f"realtime_nominal: {res['realtime_nominal']['stood']} of {a.trials} stood", flush=True)
     res = {k: v for k, v in res.items() if k not in ROBOTS} | {r: res[r] for r in ROBOTS if r in res}
