@@ -17,7 +17,7 @@ them only (names as in frozen.json): the others' figures are kept, each with the
 date that made it, if they are of the same weights. Runs go to bench/runs/frozen/<robot>/ (kept
 out of git); the counts go to bench/results/frozen.json (the bundled weights' record, which issue
 13 asks for). `--out F` writes another file, for weights that are not bundled, and their runs to
-bench/runs/<F's stem>/<robot>/:
+bench/runs/frozen_out/<F's stem>/<robot>/:
 
     {"weights": path, "sha256": of the file, "one_joint": bool,
      "nominal": {"stood": n, "trials": N, "command": ..., "date": ...},
@@ -88,7 +88,9 @@ def main() -> int:
         res |= {r: kept[r] | {k: kept[r].get(k, kept.get(k)) for k in ("command", "date")}
                 for r in ROBOTS if r not in robots and r in kept}
     sims = {SIM[ROBOTS[r][0]] for r in robots}
-    runs = HERE / "runs" / path.stem          # frozen.json's in bench/runs/frozen/, another file's beside
+    default = path.resolve() == (HERE / "results" / "frozen.json").resolve()
+    # the bundled weights' runs in bench/runs/frozen/, another file's apart from them
+    runs = HERE / "runs" / "frozen" if default else HERE / "runs" / "frozen_out" / path.stem
     calibration = {sim: calibrate(sim, runs / "calibration") for sim in sorted(sims & CALIBRATED)}
     command = ".venv/bin/python bench/frozen.py " + " ".join(sys.argv[1:])
     lockstep = [r for r in robots if ROBOTS[r][1] == "lockstep"]

@@ -95,14 +95,14 @@ Chapter 4's learner is the same agent with three switches (config/train-ch4.toml
   every option. Why: the cross-entropy method's mean reaches a sub-goal long before its
   explored draws do, and with every option exploring, the chance that a route's later modules
   are started at all is the product of the earlier draws' chances.
-- `final_linear_sigma` = (s0, s_min): the final goal's module starts its linear term's
-  cross-entropy spread at s0 and keeps it above s_min, the other modules keeping
-  actor_critic.linear_sigma and linear_sigma_min, as eq. 3.21 gives the final sub-goal a noise
-  level of its own (sigma_0). Why: the intermediate options achieve their postures best with a
-  narrow spread (an explored option that misses makes the upper level keep to the lying
-  postures), while the final option must learn the hold from whichever arrival the upper level
-  has settled on, and with the narrow spread its spread falls to the floor before it has (the
-  route E1e's runs keep to: 0 of 10 runs given it; bench/RESULTS.md, E6gJ and E1h).
+- `final_linear_sigma` = (s0, s_min), s_min <= s0: the final goal's module starts its linear
+  term's cross-entropy spread at s0 and keeps it above s_min, the other modules keeping
+  actor_critic.linear_sigma and linear_sigma_min; (0, 0), the default, gives the final the
+  others' spread. Why: the intermediate options achieve their postures best with a narrow spread
+  (an explored option that misses makes chapter 3's upper level keep to the lying postures),
+  while the final option must learn the hold from whichever arrival the upper level has settled
+  on, and with the narrow spread its spread reaches the floor before it has. Measured on a route
+  and in E1 (bench/RESULTS.md, E6gJ: E6gJf and E1h); it helps the first and not yet the second.
 - `hold_learning = True`: the final option lasts until the task rules end the trial, not only
   until the 10-deg ball around upright: its module goes on learning through the hold, with
   4.42 toward upright every step, 4.43's velocity match (rates toward 0) when it stood and the
@@ -213,9 +213,9 @@ class HRLParams:
         if self.linear_explore not in ("every", "failing"):
             raise ValueError(f"HRLParams linear_explore: expected 'every' or 'failing', got {self.linear_explore!r}")
         if len(self.final_linear_sigma) != 2 or min(self.final_linear_sigma) < 0.0 or (
-                any(self.final_linear_sigma) and not self.final_linear_sigma[0] > 0.0):
-            raise ValueError("HRLParams final_linear_sigma: expected (start > 0, floor >= 0), or (0, 0) for the "
-                             f"other options' spread, got {self.final_linear_sigma!r}")
+                any(self.final_linear_sigma) and not 0.0 < self.final_linear_sigma[0] >= self.final_linear_sigma[1]):
+            raise ValueError("HRLParams final_linear_sigma: expected (start > 0, 0 <= floor <= start), or (0, 0) "
+                             f"for the other options' spread, got {self.final_linear_sigma!r}")
         if self.linear_score not in ("upper", "lower"):
             raise ValueError(f"HRLParams linear_score: expected 'upper' or 'lower', got {self.linear_score!r}")
         if self.lower not in ("plain", "robust"):

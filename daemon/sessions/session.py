@@ -372,10 +372,14 @@ def prepare_session(store: LearnerStore, cfg: LearningConfig, resume: str | None
 def apply_learning_config(agent: HierarchicalAgent, c: LearningConfig) -> None:
     """Sec. 3.4's on-robot parameters from daemon.toml's [learning] onto a loaded learner:
     alpha_c, alpha_a, eq. 3.21's sigma1, sigma2, m1, m2, the linear term's exploration capped at
-    `linear_spread`; with `learn` off an evaluation (frozen, no noise at all, the final
-    sub-goal's sigma0 included). The rest stays as learned in simulation."""
+    `linear_spread` (the final option's own spread, HRLParams.final_linear_sigma, too); with
+    `learn` off an evaluation (frozen, no noise at all, the final sub-goal's sigma0 included).
+    The rest stays as learned in simulation."""
     ac = agent.params.actor_critic
     noise = {"sigma1": c.sigma1, "sigma2": c.sigma2} if c.learn else {"sigma0": 0.0, "sigma1": 0.0, "sigma2": 0.0}
+    if any(agent.params.final_linear_sigma):       # the final option's own spread is capped too
+        agent.params = dataclasses.replace(agent.params, final_linear_sigma=tuple(
+            min(v, c.linear_spread) for v in agent.params.final_linear_sigma))
     with_learning_params(
         agent,
         actor_critic=dataclasses.replace(ac, alpha_c=c.alpha_c, alpha_a=c.alpha_a,

@@ -301,3 +301,27 @@ def test_a_resumed_session_keeps_the_trial_count_it_was_asked_for(hil, tmp_path)
     assert again.trials_max == 500 and cfg.trials == 200
     assert LearningSession(again, store, cfg).max_trials == 500              # not the default 200
     assert LearningSession(again, store, cfg, trials=9).max_trials == 9      # unless told another
+
+
+def test_the_robots_spread_cap_holds_for_the_final_options_own_spread_too():
+    """daemon.toml's [learning] linear_spread caps the linear term's exploration on the robot;
+    the final option's own spread (HRLParams.final_linear_sigma) is capped with the others: its
+    floor too, so CEM steps cannot raise it back above the cap."""
+    from standup.daemon.sessions.session import apply_learning_config
+    from standup.learning.actor_critic import ActorCriticParams
+
+    ac = ActorCriticParams(u_max=24.0, alpha_l=1.0, linear_inputs="all", linear_sigma=0.3, linear_sigma_min=0.05)
+    route = ((10.0, -140.0, 5.0), (0.0, 0.0, 0.0))
+    for cap in (0.0, 0.1):
+        agent = HierarchicalAgent(robot(HRLParams(route_deg=route, actor_critic=ac, linear_modules="all",
+                                                   final_linear_sigma=(0.5, 0.15))), np.random.default_rng(0))
+        first, final = agent.module(0), agent.module(agent.final_cell)   # learned in simulation
+        apply_learning_config(agent, LearningConfig(linear_spread=cap))
+        assert max(agent.params.final_linear_sigma) <= cap
+        for m in (first, final):
+            assert m.ac.params.linear_sigma_min <= cap and np.all(m.ac.linear_spread <= cap)
+            for _ in range(3 * m.ac.params.linear_population):    # CEM steps of equal draws
+                m.ac.reset(np.zeros(6), agent.rng)
+                m.ac._explored, m.ac._drawn = True, np.zeros_like(m.ac.linear)
+                m.ac.end_option(1.0)
+            assert np.all(m.ac.linear_spread <= cap)                   # before: the final's rose to 0.15

@@ -431,6 +431,6 @@ def test_the_final_option_keeps_a_spread_of_its_own(tmp_path):
         fin = back.module(back.final_cell)
         assert fin.ac.params.linear_sigma_min == 0.15 and np.allclose(fin.ac.linear_spread, 0.15)
         assert back.module(0).ac.params.linear_sigma_min == LINEAR_ALL.linear_sigma_min
-    for bad in ((0.0, 0.1), (0.5, -0.1), (0.5,)):
+    for bad in ((0.0, 0.1), (0.5, -0.1), (0.1, 0.5), (0.5,)):
         with pytest.raises(ValueError, match="final_linear_sigma"):
             dataclasses.replace(base, final_linear_sigma=bad)
