@@ -133,6 +133,32 @@ ROUTE_J = ((90.0, -50.0, 25.0), (60.0, -100.0, 25.0), (30.0, -100.0, 0.0), (0.0,
 WIDE = {"linear_sigma": ActorCriticParams.linear_sigma, "linear_sigma_min": ActorCriticParams.linear_sigma_min}
 #: The same for the final option alone (E6gJf, E1h): HRLParams.final_linear_sigma.
 FINAL_WIDE = (ActorCriticParams.linear_sigma, ActorCriticParams.linear_sigma_min)
+#: The linear term's generations half the size (E6b: 16 options, the best 4).
+HALF = {"linear_population": 8, "linear_elite": 2}
+#: What each variant changes in the agent of the experiment it varies (E1b's: E1 over E6b's lower
+#: level; E6g's): HRLParams fields, and within `qlambda` and `actor_critic` their fields.
+VARIANTS: dict[str, dict] = {
+    "E1b": {},
+    "E1c": {"qlambda": {"beta_per_trial": 0.05}},              # greedy four times more slowly
+    "E1d": {"qlambda": {"beta_per_trial": 0.05}, "actor_critic": HALF},
+    "E1e": {"actor_critic": HALF},
+    "E1f": {"actor_critic": {"linear_population": 6, "linear_elite": 2}},
+    "E1g": {"actor_critic": HALF | WIDE},
+    "E1h": {"actor_critic": HALF, "final_linear_sigma": FINAL_WIDE},
+    "E6gs": {"actor_critic": WIDE},
+    "E6gJ": {"route_deg": ROUTE_J},
+    "E6gJs": {"route_deg": ROUTE_J, "actor_critic": WIDE},
+    "E6gJf": {"route_deg": ROUTE_J, "final_linear_sigma": FINAL_WIDE},
+}
+
+
+def _vary(agent: HRLParams, qlambda: dict | None = None, actor_critic: dict | None = None, **fields) -> HRLParams:
+    """`agent` with a VARIANTS entry's changes."""
+    if qlambda:
+        fields["qlambda"] = dataclasses.replace(agent.qlambda, **qlambda)
+    if actor_critic:
+        fields["actor_critic"] = dataclasses.replace(agent.actor_critic, **actor_critic)
+    return dataclasses.replace(agent, **fields)
 
 
 def _one_joint(agent: HRLParams, dtheta1_deg: float) -> HRLParams:
@@ -152,14 +178,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
         name = {"E6b": "train-ch4-all.toml", "E7h": "train-ch4-all.toml", "E6": "train-ch4.toml",
                 "E7": "train-ch4.toml"}.get(exp, "train-ch4-grid-route.toml")
         cfg = traincmd.load_train_config(default_path(name))[0]
-        agent = cfg.agent
-        if exp in ("E6gJ", "E6gJs", "E6gJf"):
-            agent = dataclasses.replace(agent, route_deg=ROUTE_J)
-        if exp == "E6gJf":
-            agent = dataclasses.replace(agent, final_linear_sigma=FINAL_WIDE)
-        if exp in ("E6gs", "E6gJs"):
-            agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(agent.actor_critic, **WIDE))
-        cfg = dataclasses.replace(cfg, agent=agent)
+        cfg = dataclasses.replace(cfg, agent=_vary(cfg.agent, **VARIANTS.get(exp, {})))
         if exp in ("E7", "E7h"):
             teacher = "teacher-pd.csv" if exp == "E7" else "teacher-route-h.csv"
             cfg = dataclasses.replace(cfg, imitation=traincmd.ImitationConfig(teacher=teacher))
@@ -173,19 +192,7 @@ def config_for(exp: str) -> traincmd.TrainConfig:
                                     hold_learning=low.hold_learning, linear_modules=low.linear_modules,
                                     linear_score=low.linear_score, linear_explore=low.linear_explore,
                                     linear_pd_deg=low.linear_pd_deg)
-        if exp in ("E1c", "E1d"):      # the upper level greedy four times more slowly
-            agent = dataclasses.replace(agent, qlambda=dataclasses.replace(agent.qlambda, beta_per_trial=0.05))
-        if exp in ("E1d", "E1e", "E1g", "E1h"):   # the linear term's generations half the size
-            agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
-                agent.actor_critic, linear_population=8, linear_elite=2))
-        if exp == "E1g":
-            agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(agent.actor_critic, **WIDE))
-        if exp == "E1h":
-            agent = dataclasses.replace(agent, final_linear_sigma=FINAL_WIDE)
-        if exp == "E1f":               # generations of 6, the best 2
-            agent = dataclasses.replace(agent, actor_critic=dataclasses.replace(
-                agent.actor_critic, linear_population=6, linear_elite=2))
-        return dataclasses.replace(cfg, agent=agent)
+        return dataclasses.replace(cfg, agent=_vary(agent, **VARIANTS[exp]))
     if exp == "E1cell":
         return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, reach="cell"))
     if exp in ("E1r15", "E1r20"):

@@ -28,6 +28,7 @@ from standup.drivers.kinematics import Kinematics
 from standup.learning.hierarchy import HierarchicalAgent, HRLParams, agent_state, for_robot
 from standup.learning.weights import WeightsError, read_weights, save_weights
 from tests.daemon.conftest import request, run_ticks
+from tests.learners import equal_generations
 from tests.robot_constants import robot
 
 D = math.pi / 180.0
@@ -320,8 +321,5 @@ def test_the_robots_spread_cap_holds_for_the_final_options_own_spread_too():
         assert max(agent.params.final_linear_sigma) <= cap
         for m in (first, final):
             assert m.ac.params.linear_sigma_min <= cap and np.all(m.ac.linear_spread <= cap)
-            for _ in range(3 * m.ac.params.linear_population):    # CEM steps of equal draws
-                m.ac.reset(np.zeros(6), agent.rng)
-                m.ac._explored, m.ac._drawn = True, np.zeros_like(m.ac.linear)
-                m.ac.end_option(1.0)
+            equal_generations(m.ac, agent.rng, 3)
             assert np.all(m.ac.linear_spread <= cap)                   # before: the final's rose to 0.15

@@ -15,6 +15,7 @@ from standup.learning.hierarchy import SHORT, HierarchicalAgent, HRLParams, agen
 from standup.learning.ingnet import INGnetParams
 from standup.learning.qlambda import QLambda, QLambdaParams
 from standup.learning.task import Outcome
+from tests.learners import equal_generations
 from tests.robot_constants import U_MAX, robot
 
 D = math.pi / 180
@@ -416,10 +417,7 @@ def test_the_final_option_keeps_a_spread_of_its_own(tmp_path):
     assert np.all(final.ac.linear_spread == 0.5)
     # generations of equal draws collapse the elite's spread: each module falls to its own floor
     for m in (first, final):
-        for _ in range(20 * m.ac.params.linear_population):
-            m.ac.reset(np.zeros(6), agent.rng)
-            m.ac._explored, m.ac._drawn = True, np.zeros_like(m.ac.linear)
-            m.ac.end_option(1.0)
+        equal_generations(m.ac, agent.rng, 20)
     assert np.allclose(first.ac.linear_spread, LINEAR_ALL.linear_sigma_min)
     assert np.allclose(final.ac.linear_spread, 0.15)
     with_learning_params(agent, dataclasses.replace(LINEAR_ALL, alpha_a=0.05))
